@@ -1,0 +1,148 @@
+"""The 3-DOF planar arm of seed 000: kinematics, and collisions by pymunk geometry queries.
+
+Joint ``i`` has servo positions ``0..59``, 3 degrees apart. Angles are measured on the
+camera image (x to the right, y downwards) counterclockwise from the +x axis as a viewer sees
+it. Increasing a servo position rotates its joint **clockwise** on the image (the ``p`` motor
+commands of Table 1):
+
+* shoulder absolute angle = 180 deg - 3 deg * p0   (p0 = 0 points left, 59 nearly right)
+* elbow relative angle    = -3 deg * (p1 - 30)      (p1 = 30 is straight)
+* wrist relative angle    = -3 deg * (p2 - 30)
+
+The four joint marks are the shoulder pivot (the world's ``base``), the elbow, the wrist and the
+end effector (the hand's tip). A configuration *hits* when a link, as a segment of radius
+``LINK_RADIUS``, overlaps an obstacle, or a mark leaves the image.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
+
+__all__ = [
+    "LINK_RADIUS",
+    "ArmGeometry",
+    "ArmObservation",
+    "Config",
+    "config_index",
+    "index_config",
+]
+
+Config = tuple[int, int, int]
+LINK_RADIUS = 2.0
+"""Half the drawn thickness of a link, px: the margin kept from obstacles."""
+N = POSITIONS_PER_JOINT
+
+
+def config_index(config: Sequence[int]) -> int:
+    """Flat index of a configuration in ``0 .. 60**3 - 1``."""
+    return (config[0] * N + config[1]) * N + config[2]
+
+
+def index_config(index: int) -> Config:
+    """Inverse of :func:`config_index`."""
+    return (index // (N * N), (index // N) % N, index % N)
+
+
+@dataclass(frozen=True, slots=True)
+class ArmObservation:
+    """What the camera sees of the arm at one configuration: the effect a memo stores."""
+
+    config: Config
+    """Servo positions the observation was taken at."""
+    points: tuple[tuple[float, float], ...]
+    """Image positions of the four marks (shoulder, elbow, wrist, end effector), px."""
+    hit: bool
+    """A link overlaps an obstacle or a mark is outside the image."""
+    see: bool
+    """The segment end effector -> target crosses no obstacle."""
+    distance: float
+    """End effector to target centre, px."""
+
+
+class ArmGeometry:
+    """Exact kinematics and pymunk collision queries for one world, cached per configuration."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self._space = pymunk.Space()
+        for rect in world.obstacles:
+            corners = [(rect.x0, rect.y0), (rect.x1, rect.y0), (rect.x1, rect.y1),
+                       (rect.x0, rect.y1)]
+            self._space.add(pymunk.Poly(self._space.static_body, corners))
+        self._probe = pymunk.Segment(pymunk.Body(body_type=pymunk.Body.KINEMATIC),
+                                     (0, 0), (1, 0), LINK_RADIUS)
+        self._cache: dict[int, ArmObservation] = {}
+
+    def points(self, config: Sequence[int]) -> tuple[tuple[float, float], ...]:
+        """The four mark positions of ``config``, px."""
+        (bx, by), links = self.world.base, self.world.links
+        angle = math.radians(180.0 - STEP_DEGREES * config[0])
+        marks = [(bx, by)]
+        x, y = bx, by
+        for joint, length in enumerate(links):
+            if joint:
+                angle += math.radians(-STEP_DEGREES * (config[joint] - 30))
+            x += length * math.cos(angle)
+            y -= length * math.sin(angle)
+            marks.append((x, y))
+        return tuple(marks)
+
+    def segment_hits(self, a: tuple[float, float], b: tuple[float, float],
+                     radius: float = LINK_RADIUS) -> bool:
+        """True when the segment ``a-b`` of ``radius`` overlaps an obstacle."""
+        if not self.world.obstacles:
+            return False
+        probe = self._probe
+        probe.unsafe_set_endpoints(a, b)
+        probe.unsafe_set_radius(radius)
+        probe.cache_bb()
+        return bool(self._space.shape_query(probe))
+
+    def hits(self, marks: Sequence[tuple[float, float]]) -> bool:
+        """Collision of an arm drawn through ``marks`` (obstacles or image border)."""
+        w, h = self.world.width, self.world.height
+        if any(not (0.0 <= x < w and 0.0 <= y < h) for x, y in marks):
+            return True
+        return any(self.segment_hits(marks[i], marks[i + 1]) for i in range(len(marks) - 1))
+
+    def sees(self, effector: tuple[float, float]) -> bool:
+        """Line of sight from the end effector to the target centre."""
+        return not self.segment_hits(effector, self.world.target, radius=0.0)
+
+    def observe(self, config: Sequence[int]) -> ArmObservation:
+        """The ideal camera's observation at ``config`` (cached)."""
+        key = config_index(config)
+        cached = self._cache.get(key)
+        if cached is not None:
+            return cached
+        marks = self.points(config)
+        tx, ty = self.world.target
+        ex, ey = marks[-1]
+        obs = ArmObservation(config=(int(config[0]), int(config[1]), int(config[2])),
+                             points=marks, hit=self.hits(marks), see=self.sees(marks[-1]),
+                             distance=math.hypot(ex - tx, ey - ty))
+        self._cache[key] = obs
+        return obs
+
+    def all_effectors(self) -> np.ndarray:
+        """End-effector positions of all 60**3 configurations, shape (216000, 2), px."""
+        p = np.arange(N, dtype=np.float64)
+        a0 = np.radians(180.0 - STEP_DEGREES * p)[:, None, None]
+        a1 = a0 + np.radians(-STEP_DEGREES * (p - 30))[None, :, None]
+        a2 = a1 + np.radians(-STEP_DEGREES * (p - 30))[None, None, :]
+        (bx, by), (l0, l1, l2) = self.world.base, self.world.links
+        x = bx + l0 * np.cos(a0) + l1 * np.cos(a1) + l2 * np.cos(a2)
+        y = by - l0 * np.sin(a0) - l1 * np.sin(a1) - l2 * np.sin(a2)
+        return np.stack([x.ravel(), y.ravel()], axis=1)
+
+    def free_mask(self) -> np.ndarray:
+        """Boolean array over all 60**3 configurations: True where the arm does not hit."""
+        return np.fromiter((not self.observe(index_config(i)).hit for i in range(N ** 3)),
+                           dtype=bool, count=N ** 3)
