@@ -48,8 +48,7 @@ def unpack(payload: bytes | bytearray | memoryview, expected: str | tuple[str, .
     if not payload:
         raise SchemaError("empty payload: expected a msgpack map")
     try:
-        data = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True,
-                               max_buffer_size=MAX_MESSAGE_BYTES)
+        data = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
     except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError,
             TypeError, RecursionError) as exc:
         raise SchemaError(f"payload is not valid msgpack: {exc}") from None
