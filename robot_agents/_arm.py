@@ -76,8 +76,10 @@ class ArmGeometry:
             corners = [(rect.x0, rect.y0), (rect.x1, rect.y0), (rect.x1, rect.y1),
                        (rect.x0, rect.y1)]
             self._space.add(pymunk.Poly(self._space.static_body, corners))
-        self._probe = pymunk.Segment(pymunk.Body(body_type=pymunk.Body.KINEMATIC),
-                                     (0, 0), (1, 0), LINK_RADIUS)
+        # A shape holds only a weak reference to its body: keep the body alive here, or its
+        # memory is freed and later queries read a dangling transform.
+        self._probe_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self._probe = pymunk.Segment(self._probe_body, (0, 0), (1, 0), LINK_RADIUS)
         self._cache: dict[int, ArmObservation] = {}
 
     def points(self, config: Sequence[int]) -> tuple[tuple[float, float], ...]:

@@ -1,5 +1,6 @@
 """Workers: the job loop and the program interpreters."""
 
+from ._backends import Backend, SimBackend
 from ._reaching import (
     ON_TARGET_PX,
     SUCCESS_PX,
@@ -11,15 +12,21 @@ from ._reaching import (
     evaluate,
     fitness_of,
 )
+from ._worker import Worker, WorkerConfig, default_worker_id
 
 __all__ = [
     "ON_TARGET_PX",
     "SUCCESS_PX",
     "ArmBody",
+    "Backend",
     "Evaluation",
     "GeometrySource",
     "MotionSource",
+    "SimBackend",
+    "Worker",
+    "WorkerConfig",
     "compile_program",
+    "default_worker_id",
     "evaluate",
     "fitness_of",
 ]

@@ -1,0 +1,211 @@
+"""``evofleet up``: a whole local fleet (router, coordinator, N workers) as spawned processes.
+
+Children are started with the ``spawn`` context (zenoh sessions are not fork-safe), each logs
+to ``<run_dir>/logs/``, and only the processes started here are ended, by their own handles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ._cmd_fleet import add_experiment_options, run_config_from
+from ._common import install_stop_handlers
+
+__all__ = ["register_up"]
+
+
+def register_up(subparsers: Any) -> None:
+    p = subparsers.add_parser("up", help="run a local fleet to the end of one experiment")
+    add_experiment_options(p)
+    p.add_argument("--workers", type=int, default=2, help="simulated workers (default 2)")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447",
+                   help="router endpoint (default tcp/127.0.0.1:7447; 'auto' picks a free port)")
+    p.add_argument("--batch", type=int, default=8, help="jobs per worker request")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
+    p.add_argument("--quiet", action="store_true", help="no live progress line")
+    p.add_argument("--prefix", default="evofleet", help="key expression prefix")
+    p.set_defaults(func=cmd_up)
+
+
+def _child(argv: list[str]) -> None:
+    """Entry point of every spawned child: the same command line as by hand."""
+    from .cli import main
+
+    sys.exit(main(argv))
+
+
+class _Fleet:
+    """The processes of one local fleet."""
+
+    def __init__(self, endpoint: str, prefix: str, log_dir: Path) -> None:
+        self.ctx = mp.get_context("spawn")
+        self.endpoint = endpoint
+        self.prefix = prefix
+        self.log_dir = log_dir
+        self.children: dict[str, mp.process.BaseProcess] = {}
+
+    def start(self, name: str, argv: list[str]) -> mp.process.BaseProcess:
+        full = [*argv, "--log-file", str(self.log_dir / f"{name}.log")]
+        if argv[0] != "router":
+            full += ["--connect", self.endpoint, "--prefix", self.prefix]
+        process = self.ctx.Process(target=_child, args=(full,), name=name, daemon=False)
+        process.start()
+        self.children[name] = process
+        return process
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL.
+
+        The router goes last, and is not waited for: it never exits by itself.
+        """
+        ordered = sorted(self.children.items(), key=lambda item: item[0] == "router")
+        for name, process in ordered:
+            process.join(0.0 if name == "router" else timeout)
+            for end in (process.terminate, process.kill):
+                if process.is_alive():
+                    end()
+                    process.join(timeout)
+
+
+def _wait_for_router(endpoint: str, timeout: float = 10.0) -> None:
+    import socket
+
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host, int(port)), timeout=0.5):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise TimeoutError(f"the router did not start listening on {endpoint} within {timeout} s; "
+                       "see its log")
+
+
+def _port_free(endpoint: str) -> bool:
+    import socket
+
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    with socket.socket() as sock:
+        try:
+            sock.bind((host, int(port)))
+        except OSError:
+            return False
+    return True
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from schemas import free_endpoint
+
+    config = run_config_from(args)
+    endpoint = free_endpoint() if args.listen == "auto" else args.listen
+    if not endpoint.startswith("tcp/"):
+        print("evofleet up: --listen must be a tcp/HOST:PORT endpoint", file=sys.stderr)
+        return 2
+    if not _port_free(endpoint):
+        print(f"evofleet up: {endpoint} is in use (another fleet?); pass --listen auto or "
+              "another port", file=sys.stderr)
+        return 2
+    run_dir = args.runs_dir / config.run
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fleet = _Fleet(endpoint, args.prefix, run_dir / "logs")
+    interrupted = install_stop_handlers(lambda: None)
+    try:
+        summary = _run_fleet(fleet, args, config, run_dir, endpoint, interrupted)
+    finally:
+        fleet.stop()
+    if summary is None:
+        print("evofleet up: interrupted; continue with `evofleet coordinator --resume "
+              f"{run_dir}` and workers", file=sys.stderr)
+        return 130
+    _print(summary, args.json)
+    return 0 if summary.get("evaluations", 0) > 0 else 1
+
+
+def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Path,
+               endpoint: str, interrupted: Any) -> dict[str, Any] | None:
+    (run_dir / "run_options.json").write_text(json.dumps({"workers": args.workers,
+                                                          "endpoint": endpoint}) + "\n")
+    fleet.start("router", ["router", "--listen", endpoint])
+    _wait_for_router(endpoint)
+    coordinator = fleet.start("coordinator", _coordinator_argv(args, config))
+    for index in range(args.workers):
+        fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
+                                        "--id", f"{config.run[:40]}-w{index}",
+                                        "--batch", str(args.batch)])
+    progress = _Progress(enabled=not args.quiet)
+    with _session(endpoint) as session:
+        from schemas import Keys, Status
+
+        def show(sample: Any) -> None:
+            progress.show(Status.decode(sample.payload.to_bytes()))
+
+        subscriber = session.declare_subscriber(Keys(args.prefix).progress(config.run), show)
+        while coordinator.is_alive() and not interrupted.is_set():
+            coordinator.join(0.1)
+        subscriber.undeclare()
+    progress.close()
+    if interrupted.is_set() or coordinator.exitcode != 0:
+        if coordinator.exitcode not in (0, None):
+            print(f"evofleet up: the coordinator failed (exit {coordinator.exitcode}); see "
+                  f"{run_dir / 'logs' / 'coordinator.log'}", file=sys.stderr)
+        return None
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def _coordinator_argv(args: argparse.Namespace, config: Any) -> list[str]:
+    argv = ["coordinator", "--quiet", "--run", config.run, "--runs-dir", str(args.runs_dir),
+            "--task", config.task, "--env", config.env, "--seed", str(config.seed)]
+    if args.config:
+        argv += ["--config", args.config]
+    if args.population:
+        argv += ["--population", str(args.population)]
+    if args.max_evaluations:
+        argv += ["--max-evaluations", str(args.max_evaluations)]
+    return argv
+
+
+def _session(endpoint: str) -> Any:
+    from schemas import open_session
+
+    return open_session("client", connect=[endpoint])
+
+
+class _Progress:
+    """One live line on stderr: evaluations, generation-equivalents, best fitness."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self.last = 0.0
+
+    def show(self, status: Any) -> None:
+        now = time.monotonic()
+        if not self.enabled or (not self.tty and now - self.last < 2.0
+                                and status.state != "done"):
+            return
+        self.last = now
+        line = (f"{status.run}: evals {status.evaluations:>6}  gen {status.generations:6.2f}  "
+                f"best {status.best_fitness:8.2f}  workers {status.workers}  "
+                f"{'done: ' + status.stop_reason if status.state == 'done' else ''}")
+        if self.tty:
+            sys.stderr.write("\r" + line.ljust(100))
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\n")
+
+
+def _print(summary: dict[str, Any], as_json: bool) -> None:
+    from ._cmd_fleet import _print_summary
+
+    _print_summary(summary, as_json)

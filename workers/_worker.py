@@ -1,0 +1,198 @@
+"""The worker loop: ask for jobs, evaluate them, hand the results in until acknowledged.
+
+Everything that must not be lost goes through queries: a job request is answered with a batch
+(possibly empty), a result batch with an acknowledgement. While a batch is being evaluated a
+heartbeat renews its leases, and the worker's liveliness token lets the coordinator requeue its
+jobs quickly should it die.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from schemas import (
+    Ack,
+    ErrorReply,
+    JobBatch,
+    JobRequest,
+    Keys,
+    Result,
+    ResultBatch,
+    SchemaError,
+)
+
+from ._backends import Backend
+
+__all__ = ["Worker", "WorkerConfig", "default_worker_id"]
+
+log = logging.getLogger("evofleet.worker")
+
+
+def default_worker_id() -> str:
+    host = "".join(c if c.isalnum() or c in "-_" else "-" for c in socket.gethostname())
+    return f"{host[:40]}-{os.getpid()}"
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """How a worker asks for and hands in work."""
+
+    worker_id: str
+    """This worker's id (letters, digits, '-', '_', '.')."""
+    run: str | None = None
+    """Run to work for; None serves whichever run answers."""
+    batch: int = 8
+    """Jobs asked for per request."""
+    timeout_s: float = 5.0
+    """Timeout of one query, s."""
+    idle_s: float = 0.2
+    """Pause when no coordinator answers, s."""
+    exit_when_done: bool = True
+    """Leave once the run reports it is over."""
+    give_up_s: float = 20.0
+    """After the run is over, stop retrying unacknowledged results after this long, s."""
+
+
+class Worker:
+    """One worker process's loop on an open session."""
+
+    def __init__(self, session: zenoh.Session, backend: Backend, config: WorkerConfig,
+                 keys: Keys | None = None) -> None:
+        self.session = session
+        self.backend = backend
+        self.config = config
+        self.keys = keys or Keys()
+        self.stop_event = threading.Event()
+        self.tokens: dict[str, zenoh.LivelinessToken] = {}
+        self.done_runs: set[str] = set()
+        self.evaluated = 0
+        self.acknowledged = 0
+
+    def run(self) -> int:
+        """Serve until stopped or the run is over; returns the number of evaluations."""
+        try:
+            while not self.stop_event.is_set():
+                batches = self._ask()
+                if batches is None:
+                    self.stop_event.wait(self.config.idle_s)
+                    continue
+                if not self._work(batches):
+                    break
+        finally:
+            for token in self.tokens.values():
+                token.undeclare()
+        return self.evaluated
+
+    def _work(self, batches: list[JobBatch]) -> bool:
+        """Evaluate what came; False when it is time to leave."""
+        pause = min((b.retry_s for b in batches if not b.jobs and not b.done), default=0.0)
+        for batch in batches:
+            if batch.done:
+                self.done_runs.add(batch.run)
+            if batch.jobs:
+                self._evaluate_batch(batch)
+        if all(b.done and not b.jobs for b in batches) and self.config.exit_when_done:
+            return False
+        if pause and not any(b.jobs for b in batches):
+            self.stop_event.wait(pause)
+        return True
+
+    def _ask(self) -> list[JobBatch] | None:
+        request = JobRequest(worker=self.config.worker_id, task=self.backend.task,
+                             space=self.backend.space, physical=self.backend.physical,
+                             max_jobs=self.config.batch)
+        key = self.keys.jobs(self.config.run or "*")
+        batches = []
+        for reply in self._get(key, request.encode()):
+            if reply.ok is None:
+                _log_error(key, reply)
+                continue
+            try:
+                batches.append(JobBatch.decode(reply.ok.payload.to_bytes()))
+            except SchemaError as exc:
+                log.error("ignoring a job batch from %s: %s", key, exc.reason)
+        return batches or None
+
+    def _get(self, key: str, payload: bytes) -> list[zenoh.Reply]:
+        try:
+            return list(self.session.get(key, payload=payload, timeout=self.config.timeout_s))
+        except zenoh.ZError as exc:
+            log.warning("query %s failed: %s", key, exc)
+            return []
+
+    def _evaluate_batch(self, batch: JobBatch) -> None:
+        if batch.run not in self.tokens:
+            self.tokens[batch.run] = self.session.liveliness().declare_token(
+                self.keys.worker(batch.run, self.config.worker_id))
+        pending = {job.job_id for job in batch.jobs}
+        with _Heartbeat(self, batch, pending):
+            results = []
+            for job in batch.jobs:
+                if self.stop_event.is_set():
+                    return
+                results.append(self.backend.evaluate(batch, job))
+                self.evaluated += 1
+        self._hand_in(batch.run, results)
+
+    def _hand_in(self, run: str, results: list[Result]) -> None:
+        """Retry until the coordinator acknowledges (or refuses) the results."""
+        payload = ResultBatch(worker=self.config.worker_id, results=tuple(results)).encode()
+        key = self.keys.results(run)
+        delay, started = 0.05, time.monotonic()
+        while not self.stop_event.is_set():
+            for reply in self._get(key, payload):
+                if reply.ok is not None:
+                    ack = Ack.decode(reply.ok.payload.to_bytes())
+                    self.acknowledged += len(ack.accepted) + len(ack.duplicate) + len(ack.late)
+                    return
+                if _log_error(key, reply) == "bad_request":
+                    return  # retrying a refused batch cannot succeed
+            if run in self.done_runs and time.monotonic() - started > self.config.give_up_s:
+                log.warning("run %s is over and %d result(s) were never acknowledged", run,
+                            len(results))
+                return
+            self.stop_event.wait(delay)
+            delay = min(delay * 2, 1.0)
+
+
+class _Heartbeat:
+    """Renews the leases of a batch every third of its lease while it is evaluated."""
+
+    def __init__(self, worker: Worker, batch: JobBatch, pending: set[str]) -> None:
+        self.worker, self.batch, self.pending = worker, batch, pending
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._beat, daemon=True)
+
+    def __enter__(self) -> _Heartbeat:
+        if self.batch.lease_s > 0:
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.done.set()
+
+    def _beat(self) -> None:
+        worker = self.worker
+        while not self.done.wait(self.batch.lease_s / 3):
+            request = JobRequest(worker=worker.config.worker_id, task=worker.backend.task,
+                                 max_jobs=0, renew=tuple(self.pending))
+            worker._get(worker.keys.jobs(self.batch.run), request.encode())
+
+
+def _log_error(key: str, reply: zenoh.Reply) -> str:
+    """Log an error reply; returns its code ('timeout' for zenoh's own errors)."""
+    raw = reply.err.payload.to_bytes() if reply.err is not None else b""
+    try:
+        error = ErrorReply.decode(raw)
+    except SchemaError:
+        log.debug("no answer from %s (%s)", key, raw[:80])
+        return "timeout"
+    log.error("%s refused: %s", key, error.reason)
+    return error.code
