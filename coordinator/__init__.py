@@ -1,5 +1,6 @@
 """The coordinator: population, evolution strategies, variation operators (and the service)."""
 
+from ._checkpoint import ResultLog, read_checkpoint, write_atomic, write_checkpoint
 from ._config import REPLACEMENT_NAMES, GPConfig
 from ._errors import CheckpointError, ConfigError, CoordinatorError, StateError
 from ._init import DUPLICATE_REDRAWS, full, grow, initial_programs, ramped
@@ -45,6 +46,7 @@ __all__ = [
     "ReplaceWorst",
     "Replacement",
     "Reproduction",
+    "ResultLog",
     "RunConfig",
     "Selection",
     "StateError",
@@ -62,6 +64,9 @@ __all__ = [
     "initial_programs",
     "load_run_config",
     "ramped",
+    "read_checkpoint",
     "replacement_for",
     "with_gp",
+    "write_atomic",
+    "write_checkpoint",
 ]

@@ -165,7 +165,8 @@ class CoordinatorService:
         with self._lock:
             self.workers.setdefault(request.worker, None)
             self.ledger.renew(request.worker, request.renew, deadline)
-            jobs = [] if self.done_reason else self._lease(request, deadline)
+            over = self.done_reason is not None or self.strategy.stop_reason() is not None
+            jobs = [] if over else self._lease(request, deadline)
             retry = 0.0 if jobs else self.config.dispatch.retry_s
             done = self.done_reason is not None
         return JobBatch(run=self.config.run, task=self.config.task, env=self.world_name,
@@ -196,16 +197,16 @@ class CoordinatorService:
         records = []
         with self._lock:
             for result in batch.results:
-                outcome = self.ledger.settle(result.job_id, self.done_reason is not None)
+                over = self.done_reason is not None or self.strategy.stop_reason() is not None
+                outcome = self.ledger.settle(result.job_id, finished=over)
                 lists[outcome].append(result.job_id)
                 if outcome == Outcome.ACCEPTED:
+                    self.strategy.tell(Program.from_tokens(result.program), result.fitness)
                     records.append({"job_id": result.job_id, "program": list(result.program),
                                     "fitness": result.fitness, "worker": batch.worker,
                                     "moves": result.moves})
-            # Durable before it is acknowledged, and before the strategy sees it.
+            # Durable before it is acknowledged: the reply is sent only after this returns.
             self.log.append(records)
-            for record in records:
-                self.strategy.tell(Program.from_tokens(record["program"]), record["fitness"])
             self.counters["duplicates"] += len(lists[Outcome.DUPLICATE])
             self.counters["late"] += len(lists[Outcome.LATE])
         return Ack(accepted=tuple(lists[Outcome.ACCEPTED]),

@@ -133,6 +133,8 @@ def _worker_parser(subparsers: Any) -> None:
     p.add_argument("--id", dest="worker_id", help="worker id (default <host>-<pid>)")
     p.add_argument("--batch", type=int, default=8, help="jobs asked for per request")
     p.add_argument("--stay", action="store_true", help="keep serving after the run ends")
+    p.add_argument("--record", metavar="FILE",
+                   help="append a JSON line per acknowledged result (job id, verdict) to FILE")
     p.add_argument("-v", "--verbose", action="count", default=0)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(p)
@@ -144,7 +146,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
     setup_logging(args.verbose, args.log_file)
     config = WorkerConfig(worker_id=args.worker_id or default_worker_id(), run=args.run,
-                          batch=args.batch, exit_when_done=not args.stay)
+                          batch=args.batch, exit_when_done=not args.stay, record=args.record)
     backend = SimBackend()
     with connect(args) as session:
         worker = Worker(session, backend, config, keys=keys_of(args))

@@ -8,6 +8,7 @@ jobs quickly should it die.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import socket
@@ -58,6 +59,8 @@ class WorkerConfig:
     """Leave once the run reports it is over."""
     give_up_s: float = 20.0
     """After the run is over, stop retrying unacknowledged results after this long, s."""
+    record: str | None = None
+    """File to append one JSON line per acknowledged result to (job id and verdict)."""
 
 
 class Worker:
@@ -149,8 +152,7 @@ class Worker:
         while not self.stop_event.is_set():
             for reply in self._get(key, payload):
                 if reply.ok is not None:
-                    ack = Ack.decode(reply.ok.payload.to_bytes())
-                    self.acknowledged += len(ack.accepted) + len(ack.duplicate) + len(ack.late)
+                    self._acknowledged(run, Ack.decode(reply.ok.payload.to_bytes()))
                     return
                 if _log_error(key, reply) == "bad_request":
                     return  # retrying a refused batch cannot succeed
@@ -160,6 +162,17 @@ class Worker:
                 return
             self.stop_event.wait(delay)
             delay = min(delay * 2, 1.0)
+
+
+    def _acknowledged(self, run: str, ack: Ack) -> None:
+        self.acknowledged += len(ack.accepted) + len(ack.duplicate) + len(ack.late)
+        if self.config.record is None:
+            return
+        lines = [json.dumps({"run": run, "job_id": job_id, "ack": verdict})
+                 for verdict, ids in (("accepted", ack.accepted), ("duplicate", ack.duplicate),
+                                      ("late", ack.late)) for job_id in ids]
+        with open(self.config.record, "a") as handle:
+            handle.write("".join(line + "\n" for line in lines))
 
 
 class _Heartbeat:

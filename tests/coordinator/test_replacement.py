@@ -1,0 +1,77 @@
+"""Steady-state replacement: which slot a child takes in a full population, or none."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coordinator import GPConfig, InverseTournament, ReplaceWorst, replacement_for
+
+
+def test_replace_worst_takes_the_least_fit_slot() -> None:
+    rng = np.random.default_rng(0)
+    assert ReplaceWorst().slot([5.0, 1.0, 3.0], 2.0, rng) == 1
+
+
+def test_replace_worst_discards_a_child_worse_than_everyone() -> None:
+    assert ReplaceWorst().slot([5.0, 1.0, 3.0], 0.5, np.random.default_rng(0)) is None
+
+
+def test_replace_worst_takes_an_equal_child_and_the_first_of_equal_worsts() -> None:
+    rng = np.random.default_rng(0)
+    assert ReplaceWorst().slot([2.0, 1.0, 1.0], 1.0, rng) == 1
+
+
+def test_replace_worst_keeps_the_population_worst_from_falling() -> None:
+    rng = np.random.default_rng(1)
+    fitnesses = list(rng.normal(size=30))
+    replacement = ReplaceWorst()
+    for child in rng.normal(size=500):
+        floor = min(fitnesses)
+        slot = replacement.slot(fitnesses, float(child), rng)
+        if slot is not None:
+            fitnesses[slot] = float(child)
+        assert min(fitnesses) >= floor
+
+
+def test_inverse_tournament_never_displaces_a_fitter_individual() -> None:
+    rng = np.random.default_rng(2)
+    fitnesses = list(rng.normal(size=50))
+    replacement = InverseTournament(4)
+    slots = []
+    for child in rng.normal(size=2000):
+        slot = replacement.slot(fitnesses, float(child), rng)
+        assert slot is None or fitnesses[slot] <= child
+        slots.append(slot)
+    assert None in slots
+    assert len({s for s in slots if s is not None}) > 25  # not always the same victim
+
+
+def test_inverse_tournament_loser_odds_follow_the_rank() -> None:
+    rng = np.random.default_rng(3)
+    n, size = 10, 3
+    fitnesses = [float(i) for i in range(n)]  # index = rank from the bottom
+    counts = np.bincount([InverseTournament(size).slot(fitnesses, 100.0, rng)
+                          for _ in range(8000)], minlength=n)
+    expected = [((n - i) ** size - (n - i - 1) ** size) / n**size for i in range(n)]
+    assert counts / 8000 == pytest.approx(expected, abs=0.02)
+
+
+def test_inverse_tournament_of_one_is_uniform_random_replacement() -> None:
+    rng = np.random.default_rng(4)
+    counts = np.bincount([InverseTournament(1).slot([1.0] * 5, 1.0, rng) for _ in range(5000)],
+                         minlength=5)
+    assert counts / 5000 == pytest.approx([0.2] * 5, abs=0.03)
+
+
+def test_empty_population_gives_no_slot() -> None:
+    rng = np.random.default_rng(0)
+    assert ReplaceWorst().slot([], 1.0, rng) is None
+    assert InverseTournament(3).slot([], 1.0, rng) is None
+
+
+def test_config_names_the_replacement() -> None:
+    assert isinstance(replacement_for(GPConfig(replacement="worst")), ReplaceWorst)
+    chosen = replacement_for(GPConfig(replacement="tournament", tournament=5))
+    assert isinstance(chosen, InverseTournament)
+    assert chosen.size == 5
