@@ -135,7 +135,7 @@ class JobBatch:
                    world=f.str("world", max_len=65536),
                    budget=f.int("budget", lo=1, hi=1_000_000),
                    lease_s=f.float("lease_s", lo=0.0, hi=86400.0),
-                   jobs=tuple(f.each("jobs", max_len=MAX_BATCH, decode=Job._decode)),
+                   jobs=tuple(f.each("jobs", max_len=MAX_BATCH, decode=Job._decode, default=[])),
                    retry_s=f.float("retry_s", lo=0.0, hi=3600.0, default=0.0),
                    done=f.bool("done", default=False))
 

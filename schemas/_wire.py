@@ -147,10 +147,11 @@ class Fields:
         value = self._get(key, _REQUIRED if default is None else default)
         return Fields(value, f"{self.where}.{key}")
 
-    def each(self, key: str, *, max_len: int, decode: Callable[[Any, str], T]) -> list[T]:
+    def each(self, key: str, *, max_len: int, decode: Callable[[Any, str], T],
+             default: Any = None) -> list[T]:
         """Decode every item of an array with ``decode(item, where)``."""
         return [decode(item, f"{self.where}.{key}[{i}]")
-                for i, item in enumerate(self.list(key, max_len=max_len))]
+                for i, item in enumerate(self.list(key, max_len=max_len, default=default))]
 
 
 _REQUIRED = object()

@@ -188,7 +188,7 @@ def refuse(message: Any, match: str, **changes: Any) -> SchemaError:
             del body[key]
         else:
             body[key] = value
-    with pytest.raises(SchemaError, match=match) as caught:
+    with pytest.raises(SchemaError, match=match or None) as caught:
         type(message).decode(encode(body))
     return caught.value
 
