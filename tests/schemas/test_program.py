@@ -1,4 +1,4 @@
-"""Program tokens and text: exact round trips, and every kind of bad input refused with a position."""
+"""Program tokens and text: exact round trips; bad input refused with the position of the fault."""
 
 from __future__ import annotations
 
