@@ -29,6 +29,7 @@ from schemas import (
     ResultBatch,
     SchemaError,
     Status,
+    unpack,
 )
 
 from ._checkpoint import ResultLog, read_checkpoint, write_checkpoint
@@ -214,7 +215,8 @@ class CoordinatorService:
                    late=tuple(lists[Outcome.LATE])).encode()
 
     def _on_status(self, payload: bytes) -> bytes:
-        del payload
+        if payload:  # a status query needs no payload; one that is sent must be well formed
+            unpack(payload, "status_request")
         return self.status().encode()
 
     # ----------------------------------------------------------------- failures

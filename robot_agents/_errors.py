@@ -5,12 +5,25 @@ Exception tree::
     RobotError                    anything a robot or its world refuses
     ├── WorldFileError            an environment file that does not parse (names the line)
     ├── RobotStateError           a call out of order (says which call must come first)
-    └── RobotIOError              a device, port or camera failed underneath
+    ├── RobotIOError              a device, port or camera failed underneath
+    │   └── SerialProtocolError   a servo controller answered wrongly or not in time
+    ├── JointLimitError           a servo position outside the calibration table or joint limits
+    ├── VisionError               a camera frame in which the arm's marks cannot be found
+    └── CalibrationError          too few views of the calibration pattern, or a bad calibration file
 """
 
 from __future__ import annotations
 
-__all__ = ["RobotError", "RobotIOError", "RobotStateError", "WorldFileError"]
+__all__ = [
+    "CalibrationError",
+    "JointLimitError",
+    "RobotError",
+    "RobotIOError",
+    "RobotStateError",
+    "SerialProtocolError",
+    "VisionError",
+    "WorldFileError",
+]
 
 
 class RobotError(RuntimeError):
@@ -34,3 +47,19 @@ class RobotStateError(RobotError):
 
 class RobotIOError(RobotError):
     """The robot's hardware (serial port, camera, emulator) failed."""
+
+
+class SerialProtocolError(RobotIOError):
+    """A servo controller sent bytes its protocol does not allow, or fewer than asked in time."""
+
+
+class JointLimitError(RobotError, ValueError):
+    """A servo position or pulse width outside the calibration table or the joint limits."""
+
+
+class VisionError(RobotError):
+    """A frame is not a valid observation (marks missing or ambiguous); grab another frame."""
+
+
+class CalibrationError(RobotError):
+    """The camera could not be calibrated, or a stored calibration does not load."""
