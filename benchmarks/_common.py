@@ -14,7 +14,7 @@ import platform
 import statistics
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,7 @@ __all__ = [
     "machine",
     "percentile",
     "program_texts",
+    "rounded",
     "time_calls",
 ]
 
@@ -126,9 +127,3 @@ def rounded(record: dict[str, Any], digits: int = 4) -> dict[str, Any]:
     """Floats rounded to ``digits`` significant digits, for readable JSON."""
     return {k: (float(f"{v:.{digits}g}") if isinstance(v, float) else v)
             for k, v in record.items()}
-
-
-def pairs(items: Iterable[Any]) -> list[tuple[Any, Any]]:
-    """Consecutive pairs of a flat sequence."""
-    flat = list(items)
-    return list(zip(flat[0::2], flat[1::2], strict=False))

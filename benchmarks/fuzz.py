@@ -20,8 +20,6 @@ from typing import Any
 
 import msgpack
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
 from robot_agents import WorldFileError, parse_world
 from schemas import (
     Ack,

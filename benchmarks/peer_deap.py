@@ -34,16 +34,17 @@ from deap.algorithms import varAnd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import add_common_options, emit, load_env  # noqa: E402
+from _common import add_common_options, emit, load_env
 
-from robot_agents import POSITIONS_PER_JOINT, ArmGeometry, World, parse_world  # noqa: E402
-from schemas import REACHING, Program  # noqa: E402
+from robot_agents import POSITIONS_PER_JOINT, ArmGeometry, parse_world
+from schemas import REACHING, Program
 
 __all__ = [
     "ReachingArm",
     "evaluate_text",
     "from_deap",
     "init_process",
+    "install",
     "make_pset",
     "run_gp",
     "to_deap",
@@ -205,8 +206,6 @@ def to_deap(text: str) -> str:
     out: list[str] = []
     open_args: list[int] = []
     for token in tokens:
-        if open_args and open_args[-1] < REACHING.arity(_last_function(out, open_args)):
-            pass
         arity = REACHING.arity(token)
         out.append(f"{_DEAP_NAME[token]}(" if arity else token)
         if arity:
@@ -222,11 +221,6 @@ def to_deap(text: str) -> str:
     return "".join(out)
 
 
-def _last_function(out: list[str], open_args: list[int]) -> str:
-    del out, open_args
-    return "IF"
-
-
 def from_deap(tree: Iterable[Any]) -> str:
     """A DEAP tree back in the seeds' text form."""
     tokens = [_OUR_NAME.get(node.name, node.name) for node in tree]
@@ -240,9 +234,14 @@ _PSET: gp.PrimitiveSet | None = None
 
 def init_process(world_text: str, budget: int | None = None) -> None:
     """Build this process's arm and primitive set (a Pool initializer)."""
-    global _ARM, _PSET
     world = parse_world(world_text)
-    _ARM = ReachingArm(ArmGeometry(world), budget or world.steps)
+    install(ArmGeometry(world), budget or world.steps)
+
+
+def install(geometry: ArmGeometry, budget: int) -> None:
+    """Evaluate on ``geometry`` (and its cache) from now on, ``budget`` moves each."""
+    global _ARM, _PSET
+    _ARM = ReachingArm(geometry, budget)
     _PSET = make_pset(_ARM)
 
 
@@ -314,7 +313,7 @@ def _evolve(toolbox: base.Toolbox, population: int, max_evaluations: int | None,
     pop = toolbox.population(n=population)
     evaluations = _evaluate(toolbox, pop)
     hall.update(pop)
-    generation, improved_at, moves = 0, 0, 0
+    generation, improved_at = 0, 0
     best = hall[0].fitness.values[0]
     reason = None
     while reason is None:
@@ -332,7 +331,6 @@ def _evolve(toolbox: base.Toolbox, population: int, max_evaluations: int | None,
             generation += 1
             if hall[0].fitness.values[0] > best:
                 best, improved_at = hall[0].fitness.values[0], generation
-    del moves
     return {"peer": "deap", "solved": reason == "solved", "stop_reason": reason,
             "evaluations": evaluations, "generations": generation, "best_fitness": best,
             "best_program": from_deap(hall[0])}
@@ -374,10 +372,6 @@ def main(argv: list[str] | None = None) -> int:
                         max_evaluations=args.max_evaluations)
         emit({"env": env.world.name, **record}, args.json)
     return 0
-
-
-def world_of(text: str) -> World:
-    return parse_world(text)
 
 
 if __name__ == "__main__":

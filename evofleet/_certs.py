@@ -13,17 +13,23 @@ from __future__ import annotations
 
 import datetime
 import ipaddress
+import json
 import os
+import re
 import secrets
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "ROLE_TEMPLATES",
     "CertificateFiles",
     "issue_certificate",
     "make_authority",
+    "render_template",
+    "role_of",
+    "write_fleet",
     "write_user_dictionary",
 ]
 
@@ -105,6 +111,68 @@ def write_user_dictionary(path: Path, users: Iterable[str] | Mapping[str, str]
     _write_private(path, "".join(f"{name}:{password}\n" for name, password in chosen.items())
                    .encode())
     return chosen
+
+
+ROLE_TEMPLATES = {"router": "router.json5", "coordinator": "coordinator.json5",
+                  "memo": "memo.json5", "monitor": "monitor.json5", "worker": "worker.json5",
+                  "agent": "agent.json5"}
+"""The config template (in deploy/router/) of each role."""
+
+
+def role_of(user: str) -> str:
+    """The role a user name stands for: ``worker-3`` -> worker, ``agent-arm1`` -> agent."""
+    role = user.split("-", 1)[0]
+    if role not in ROLE_TEMPLATES or (role in ("worker", "agent")) != ("-" in user):
+        raise ValueError(f"user {user!r} names no role: use router, coordinator, memo, "
+                         "monitor, worker-<n> or agent-<robot>")
+    return role
+
+
+def render_template(text: str, values: Mapping[str, str | Sequence[str]]) -> str:
+    """Fill the ``@NAME@`` placeholders of a config template.
+
+    A string value replaces ``@NAME@`` inside a JSON string; a list value replaces the whole
+    string ``"@NAME@"`` by its items, so ``usernames: ["@WORKERS@"]`` becomes a list of names.
+    A placeholder left without a value is an error (the config would name a file ``@CERTS@``).
+    """
+    for name, value in values.items():
+        if isinstance(value, str):
+            text = text.replace(f"@{name}@", json.dumps(value)[1:-1])
+        else:
+            text = text.replace(f'"@{name}@"', ", ".join(json.dumps(v) for v in value))
+    left = sorted(set(re.findall(r"@([A-Z_]+)@", text)))
+    if left:
+        raise ValueError(f"no value for the placeholder(s) {', '.join(left)}")
+    return text
+
+
+def write_fleet(out: Path, templates: Path, run: str, router_hosts: Sequence[str],
+                users: Sequence[str], certs_path: str | None = None) -> dict[str, Path]:
+    """Credentials and one rendered config per user of a fleet, under ``out``.
+
+    Writes ``out/certs/`` (``ca.pem``, ``ca-key.pem``, ``<user>.pem``, ``<user>-key.pem``,
+    ``users.txt``) and ``out/<user>.json5``; ``certs_path`` is where ``certs/`` will lie on the
+    hosts (default: where it was written). The router certificate names every
+    ``router_hosts`` entry, and the first one is what the clients dial. Returns user -> config.
+    """
+    certs = out / "certs"
+    authority = make_authority(certs)
+    names = ["router", *[u for u in users if u != "router"]]
+    for user in names:
+        issue_certificate(authority, certs, user,
+                          router_hosts if role_of(user) == "router" else ())
+    passwords = write_user_dictionary(certs / "users.txt", names)
+    values: dict[str, str | Sequence[str]] = {
+        "CERTS": certs_path or str(certs.resolve()), "RUN": run, "ROUTER": router_hosts[0],
+        "ROUTER_PASSWORD": passwords["router"],
+        "WORKERS": [u for u in names if role_of(u) == "worker"]}
+    configs = {}
+    for user in names:
+        text = (templates / ROLE_TEMPLATES[role_of(user)]).read_text()
+        configs[user] = out / f"{user}.json5"
+        _write_private(configs[user], render_template(
+            text, {**values, "USER": user, "PASSWORD": passwords[user]}).encode())
+    return configs
 
 
 # ------------------------------------------------------------------ internals

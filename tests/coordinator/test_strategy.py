@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import msgpack
@@ -94,7 +95,7 @@ def test_evolution_improves_the_population() -> None:
     assert np.mean([f for _, f in strategy.population]) > initial_mean + 1
     history = strategy.best_history
     assert [e for e, _ in history] == sorted({e for e, _ in history})
-    assert all(a[1] < b[1] for a, b in zip(history, history[1:], strict=False))
+    assert all(a[1] < b[1] for a, b in itertools.pairwise(history))
     assert strategy.best is not None and history[-1][1] == strategy.best[1]
 
 
@@ -258,11 +259,11 @@ def _reaching_world(goal: tuple[int, int, int]):
     return parse_world(WORLD.format(x=x, y=y))
 
 
-@pytest.mark.parametrize(("goal", "population"), [((33, 27, 33), 200), ((15, 45, 20), 20)])
-def test_end_to_end_reaching_on_an_obstacle_free_world(goal, population) -> None:
+@pytest.mark.parametrize("goal", [(33, 27, 33), (5, 55, 50)])  # a few moves away; far away
+def test_end_to_end_reaching_on_an_obstacle_free_world(goal) -> None:
     world = _reaching_world(goal)
     source = GeometrySource(ArmGeometry(world))
-    config = GPConfig(population=population, max_evaluations=5000)
+    config = GPConfig(max_evaluations=5000)
     strategy = SteadyState(config, seed=0)
     while strategy.stop_reason() is None:
         program = strategy.ask()

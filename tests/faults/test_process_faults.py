@@ -4,63 +4,60 @@ from __future__ import annotations
 
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
-from .conftest import Fleet
+from evofleet._processfleet import ProcessFleet
+
+from .conftest import assert_nothing_lost_or_doubled
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+BUDGET = 400
 
 
-def _start(fleet: Fleet) -> None:
-    fleet.start_router()
-    fleet.start_coordinator()
-    fleet.start_worker("w0")
-    fleet.start_worker("w1")
-
-
-def test_worker_killed_mid_evaluation(fleet: Fleet) -> None:
-    _start(fleet)
+def test_worker_killed_mid_evaluation(fleet: ProcessFleet) -> None:
+    fleet.start_all()
     fleet.wait_evaluations(80)
     fleet.signal("w0", signal.SIGKILL)
     summary = fleet.summary()
-    assert summary["evaluations"] == 400
-    fleet.check_ledger(summary)
+    assert summary["evaluations"] == BUDGET
+    assert_nothing_lost_or_doubled(fleet, summary)
 
 
-def test_coordinator_killed_then_resumed(fleet: Fleet) -> None:
-    _start(fleet)
+def test_coordinator_killed_then_resumed(fleet: ProcessFleet) -> None:
+    fleet.start_all()
     fleet.wait_evaluations(120)
     fleet.signal("coordinator", signal.SIGKILL)
     time.sleep(0.5)
     fleet.start_coordinator(resume=True)
     summary = fleet.summary()
-    assert summary["evaluations"] == 400
-    fleet.check_ledger(summary)
+    assert summary["evaluations"] == BUDGET
+    assert_nothing_lost_or_doubled(fleet, summary)
 
 
-def test_router_killed_then_restarted(fleet: Fleet) -> None:
-    _start(fleet)
+def test_router_killed_then_restarted(fleet: ProcessFleet) -> None:
+    fleet.start_all()
     fleet.wait_evaluations(80)
     fleet.signal("router", signal.SIGKILL)
     time.sleep(1.0)
     fleet.start_router()
     summary = fleet.summary()
-    assert summary["evaluations"] == 400
-    fleet.check_ledger(summary)
+    assert summary["evaluations"] == BUDGET
+    assert_nothing_lost_or_doubled(fleet, summary)
 
 
-def test_stopped_worker_loses_its_leases_then_continues(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    fleet = Fleet(tmp_path, lease_s=1.5)
+def test_stopped_worker_loses_its_leases_then_continues(tmp_path: Path) -> None:
+    fleet = ProcessFleet(tmp_path, lease_s=1.5)
     try:
-        _start(fleet)
+        fleet.start_all()
         fleet.wait_evaluations(60)
         fleet.signal("w0", signal.SIGSTOP)
         time.sleep(4.0)
         fleet.signal("w0", signal.SIGCONT)
         summary = fleet.summary()
-        assert summary["evaluations"] == 400
+        assert summary["evaluations"] == BUDGET
         assert summary["requeued"] >= 1
-        fleet.check_ledger(summary)
+        assert_nothing_lost_or_doubled(fleet, summary)
     finally:
         fleet.close()

@@ -1,0 +1,165 @@
+"""Evaluations per second of the reaching interpreter against the DEAP peer, on one core.
+
+Both sides run the same program texts (grow, depth 4, fixed seed) in this process, on one
+shared :class:`robot_agents.ArmGeometry` whose observation cache is warmed by one untimed pass,
+so the timing is of interpretation alone. Before timing, every program's fitness and move count
+must agree between the two sides.
+
+* ``parsed``: programs already held as objects (``schemas.Program`` / DEAP ``PrimitiveTree``),
+  as in a GP loop; each evaluation compiles the tree and runs it.
+* ``text``: each evaluation also parses the seed's text form.
+
+    python benchmarks/interpreter.py --json
+    python benchmarks/interpreter.py --programs 5000 --repeats 5 --profile ours
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import peer_deap
+from _common import (
+    add_common_options,
+    emit,
+    load_env,
+    machine,
+    program_texts,
+    rounded,
+    time_calls,
+)
+from deap import gp
+
+from robot_agents import ArmGeometry, World
+from schemas import Program
+from workers import GeometrySource, evaluate
+
+Workload = Callable[[], int]
+
+
+def ours_parsed(programs: list[Program], geometry: ArmGeometry) -> Workload:
+    start, budget = geometry.world.start, geometry.world.steps
+
+    def work() -> int:
+        source = GeometrySource(geometry)
+        return sum(evaluate(p, source, start, budget).moves for p in programs)
+
+    return work
+
+
+def ours_text(texts: list[str], geometry: ArmGeometry) -> Workload:
+    start, budget = geometry.world.start, geometry.world.steps
+
+    def work() -> int:
+        source = GeometrySource(geometry)
+        return sum(evaluate(Program.from_text(t), source, start, budget).moves for t in texts)
+
+    return work
+
+
+def deap_parsed(trees: list[Any]) -> Workload:
+    def work() -> int:
+        return sum(peer_deap.evaluate_tree(tree)[1] for tree in trees)
+
+    return work
+
+
+def deap_text(texts: list[str]) -> Workload:
+    primitives = peer_deap.pset()
+
+    def work() -> int:
+        return sum(peer_deap.evaluate_tree(gp.PrimitiveTree.from_string(t, primitives))[1]
+                   for t in texts)
+
+    return work
+
+
+def check_agreement(texts: list[str], geometry: ArmGeometry) -> int:
+    """Total moves; raises if any program's outcome differs between the two sides."""
+    source, world = GeometrySource(geometry), geometry.world
+    total = 0
+    for text in texts:
+        ours = evaluate(Program.from_text(text), source, world.start, world.steps)
+        theirs = peer_deap.evaluate_text(peer_deap.to_deap(text))
+        if (ours.fitness, ours.moves) != theirs:
+            raise SystemExit(f"the interpreters disagree on {text}: evofleet "
+                             f"{(ours.fitness, ours.moves)}, DEAP {theirs}")
+        total += ours.moves
+    return total
+
+
+def measure(world: World, count: int, repeats: int, seed: int) -> list[dict[str, Any]]:
+    texts = program_texts(count, 4, seed)
+    geometry = ArmGeometry(world)
+    peer_deap.install(geometry, world.steps)
+    moves = check_agreement(texts, geometry)  # also the warm-up pass of the shared cache
+    programs = [Program.from_text(t) for t in texts]
+    deap_texts = [peer_deap.to_deap(t) for t in texts]
+    trees = [gp.PrimitiveTree.from_string(t, peer_deap.pset()) for t in deap_texts]
+    records = []
+    for mode, ours, theirs in (("parsed", ours_parsed(programs, geometry), deap_parsed(trees)),
+                               ("text", ours_text(texts, geometry), deap_text(deap_texts))):
+        ours_t, theirs_t = _alternate(ours, theirs, repeats)
+        records.append(rounded({
+            "benchmark": "interpreter", "mode": mode, "env": world.name, "programs": count,
+            "moves": moves, "repeats": repeats,
+            "evofleet_evals_per_s": count / ours_t, "deap_evals_per_s": count / theirs_t,
+            "evofleet_us_per_eval": 1e6 * ours_t / count,
+            "deap_us_per_eval": 1e6 * theirs_t / count,
+            "ratio": theirs_t / ours_t, "cache_entries": len(geometry._cache),
+            **machine()}))
+    return records
+
+
+def _alternate(ours: Workload, theirs: Workload, repeats: int) -> tuple[float, float]:
+    """Best time of each side over ``repeats`` alternating rounds, s."""
+    best_ours = best_theirs = float("inf")
+    for _ in range(repeats):
+        best_ours = min(best_ours, time_calls(ours, 1).best_s)
+        best_theirs = min(best_theirs, time_calls(theirs, 1).best_s)
+    return best_ours, best_theirs
+
+
+def profile(world: World, count: int, seed: int, side: str, top: int) -> None:
+    texts = program_texts(count, 4, seed)
+    geometry = ArmGeometry(world)
+    peer_deap.install(geometry, world.steps)
+    check_agreement(texts, geometry)
+    if side == "ours":
+        work = ours_parsed([Program.from_text(t) for t in texts], geometry)
+    else:
+        work = deap_parsed([gp.PrimitiveTree.from_string(peer_deap.to_deap(t), peer_deap.pset())
+                            for t in texts])
+    profiler = cProfile.Profile()
+    profiler.runcall(work)
+    pstats.Stats(profiler, stream=sys.stderr).sort_stats("tottime").print_stats(top)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_common_options(parser)
+    parser.add_argument("--programs", type=int, default=1000, help="programs (default 1000)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed rounds per side")
+    parser.add_argument("--seed", type=int, default=2026, help="seed of the program set")
+    parser.add_argument("--profile", choices=["ours", "deap"],
+                        help="print a cProfile of one side to stderr instead")
+    parser.add_argument("--top", type=int, default=25, help="profile lines shown")
+    args = parser.parse_args(argv)
+    world = load_env(args.env).world
+    if args.profile:
+        profile(world, args.programs, args.seed, args.profile, args.top)
+        return 0
+    for record in measure(world, args.programs, args.repeats, args.seed):
+        emit(record, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
