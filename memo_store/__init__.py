@@ -34,7 +34,7 @@ from ._query import request
 from ._roadmap import Roadmap, segment_cells
 from ._service import SPACE_VERBS, MemoService
 from ._space import SpaceSpec, space_name
-from ._stats import format_stats, query_stats, stats_body
+from ._stats import format_stats, query_stats, stats_body, wait_for_store
 from ._storage import SCHEMA_VERSION, MemoStorage, SpaceTotals
 
 __all__ = [

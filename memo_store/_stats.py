@@ -9,16 +9,18 @@ seed 000. Ratios are ``None`` while their denominator is zero.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from schemas import Keys
 
 from ._counters import Counters
+from ._errors import StoreUnavailableError
 from ._messages import StatsReply, StatsRequest
 from ._query import request
 from ._storage import SpaceTotals
 
-__all__ = ["format_stats", "query_stats", "stats_body"]
+__all__ = ["format_stats", "query_stats", "stats_body", "wait_for_store"]
 
 
 def _ratio(numerator: float, denominator: float) -> float | None:
@@ -66,6 +68,19 @@ def query_stats(session: Any, keys: Keys | None = None, space: str | None = None
     keys = keys or Keys()
     payload = request(session, keys.memo_stats(), StatsRequest(space or "").encode(), timeout_s)
     return StatsReply.decode(payload).body
+
+
+def wait_for_store(session: Any, keys: Keys | None = None, timeout_s: float = 10.0
+                   ) -> dict[str, Any]:
+    """Poll the store's statistics until it answers (a store just started); returns them."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return query_stats(session, keys, timeout_s=1.0)
+        except StoreUnavailableError:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(0.05)
 
 
 def _pct(value: float | None) -> str:

@@ -110,6 +110,22 @@ def test_children_respect_the_size_limits() -> None:
         assert program.depth <= 6 and len(program) <= 40
 
 
+def test_operator_rates_choose_the_variation() -> None:
+    copies_only = GPConfig(population=10, crossover=0.0, reproduction=1.0, mutation=0.0)
+    strategy = SteadyState(copies_only, seed=5)
+    driver = _Driver(seed=5, in_flight=1)
+    driver.run(strategy, 10)
+    evaluated = {p.tokens for p, _ in strategy.population}
+    children = [strategy.ask() for _ in range(50)]
+    assert all(c is not None and c.tokens in evaluated for c in children)
+    mutants_only = GPConfig(population=10, crossover=0.0, reproduction=0.0, mutation=1.0)
+    strategy = SteadyState(mutants_only, seed=5)
+    _Driver(seed=5, in_flight=1).run(strategy, 10)
+    evaluated = {p.tokens for p, _ in strategy.population}
+    children = [strategy.ask() for _ in range(50)]
+    assert sum(c is not None and c.tokens not in evaluated for c in children) > 25
+
+
 def test_solved_when_the_target_fitness_is_reached() -> None:
     strategy = SteadyState(GPConfig(population=5), seed=0)
     program = strategy.ask()
