@@ -6,6 +6,7 @@ ideal simulator, so the strategy sees results in ask order. Prints one JSON line
 
     python benchmarks/gp_offline.py --env A --seeds 10
     python benchmarks/gp_offline.py --world my.world --seeds 5 --set replacement=worst
+    python benchmarks/gp_offline.py --free-goal 33,27,33   # obstacle-free, target at that pose
 """
 
 from __future__ import annotations
@@ -19,13 +20,16 @@ import time
 from typing import Any
 
 from coordinator import GPConfig, SteadyState
-from robot_agents import ArmGeometry, World, load_world
+from robot_agents import ArmGeometry, World, WorldFileError, load_world, parse_world
 from workers import GeometrySource, evaluate
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    world = load_world(args.env or args.world)
+    try:
+        world = free_world(args.free_goal) if args.free_goal else load_world(args.env or args.world)
+    except WorldFileError as exc:
+        raise SystemExit(str(exc)) from exc
     overrides = dict(_override(item) for item in args.set)
     overrides.setdefault("max_evaluations", args.max_evaluations)
     config = GPConfig(**overrides)
@@ -35,6 +39,29 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"world": world.name, **overrides, **record}), flush=True)
     print(json.dumps({"summary": True, "world": world.name, **overrides, **_summary(runs)}))
     return 0
+
+
+FREE_WORLD = """format 1
+image 320 240
+base 160 228
+target {x:.3f} {y:.3f} 5
+start 30 30 30
+steps 200
+"""
+
+
+def free_world(goal: str) -> World:
+    """The obstacle-free world with the target at the end effector of configuration ``goal``."""
+    try:
+        config = [int(v) for v in goal.split(",")]
+        if len(config) != 3:
+            raise ValueError(goal)
+    except ValueError:
+        raise SystemExit(f"--free-goal {goal!r}: give three servo positions, "
+                         "e.g. 33,27,33") from None
+    probe = parse_world(FREE_WORLD.format(x=0.0, y=0.0))
+    x, y = ArmGeometry(probe).points(config)[-1]
+    return parse_world(FREE_WORLD.format(x=x, y=y), name=f"free-{goal.replace(',', '-')}")
 
 
 def run(world: World, config: GPConfig, seed: int) -> dict[str, Any]:
@@ -88,6 +115,8 @@ def _parser() -> argparse.ArgumentParser:
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--env", help="shipped environment name, e.g. A")
     where.add_argument("--world", help="path to a .world file")
+    where.add_argument("--free-goal", metavar="S,E,W",
+                       help="obstacle-free world, target at this configuration's end effector")
     parser.add_argument("--seeds", type=int, default=10, help="number of runs (default 10)")
     parser.add_argument("--first-seed", type=int, default=0, help="seed of the first run")
     parser.add_argument("--max-evaluations", type=int, default=20_000,

@@ -11,6 +11,7 @@ environment goes to stdout.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 from collections.abc import Sequence
@@ -20,8 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from robot_agents import ArmGeometry, Config, World, load_world
-from robot_agents._cspace import analyse, greedy_rollout
+from robot_agents import ArmGeometry, Config, World, analyse_cspace, greedy_rollout, load_world
 
 SCALE = 2
 """Picture pixels per world pixel."""
@@ -38,7 +38,7 @@ def _px(point: Sequence[float]) -> tuple[int, int]:
 def _draw_arm(image: np.ndarray, geometry: ArmGeometry, config: Config,
               colour: tuple[int, int, int], thickness: int) -> None:
     marks = geometry.points(config)
-    for a, b in zip(marks, marks[1:], strict=False):
+    for a, b in itertools.pairwise(marks):
         cv2.line(image, _px(a), _px(b), colour, thickness, cv2.LINE_AA)
     for mark in marks:
         cv2.circle(image, _px(mark), 2 * SCALE, (0, 0, 0), -1, cv2.LINE_AA)
@@ -75,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         world = load_world(name)
         geometry = ArmGeometry(world)
         began = time.perf_counter()
-        report, path = analyse(geometry)
+        report, path = analyse_cspace(geometry)
         seconds = time.perf_counter() - began
         _, greedy_path = greedy_rollout(geometry, world.start, world.steps)
         picture = args.out / f"env_{world.name}.png"

@@ -35,6 +35,8 @@ __all__ = [
 
 TASKS = ("reaching",)
 """Tasks the coordinator can run."""
+RESERVED_RUN_IDS = frozenset({"memo", "agents"})
+"""Key-expression chunks under the prefix that belong to the memo store and robot agents."""
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 
@@ -85,6 +87,9 @@ class RunConfig:
         if not _NAME.match(self.run):
             raise ConfigError(f"run id {self.run!r} must be 1..64 letters, digits, '-', '_' "
                               "or '.'")
+        if self.run in RESERVED_RUN_IDS:
+            raise ConfigError(f"run id {self.run!r} is reserved for the service's own keys; "
+                              "choose another --run")
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; known: {', '.join(TASKS)}")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:

@@ -244,17 +244,17 @@ class SteadyState(Strategy):
             raise StateError(f"state holds {len(programs)} programs and {len(fitnesses)} "
                              f"fitnesses for a population of {config.population}; resume "
                              "with the population size of the run")
-        self = cls.__new__(cls)
-        self._setup(config, pset, _rng_from(state["rng"]))
-        self._programs, self._fitnesses = programs, fitnesses
-        self._queue.extend(_program(tokens, pset) for tokens in state["queue"])
-        self._evaluations = _count(state["evaluations"])
-        self._improved_at = _count(state["improved_at"])
+        strategy = cls.__new__(cls)
+        strategy._setup(config, pset, _rng_from(state["rng"]))
+        strategy._programs, strategy._fitnesses = programs, fitnesses
+        strategy._queue.extend(_program(tokens, pset) for tokens in state["queue"])
+        strategy._evaluations = _count(state["evaluations"])
+        strategy._improved_at = _count(state["improved_at"])
         if state["best"] is not None:
             best = state["best"]
-            self._best = (_program(best["program"], pset), _comparable(best["fitness"]))
-        self._history = [(_count(e), _comparable(f)) for e, f in state["best_history"]]
-        return self
+            strategy._best = (_program(best["program"], pset), _comparable(best["fitness"]))
+        strategy._history = [(_count(e), _comparable(f)) for e, f in state["best_history"]]
+        return strategy
 
 
 def _comparable(fitness: float) -> float:

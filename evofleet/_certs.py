@@ -129,21 +129,30 @@ def role_of(user: str) -> str:
 
 
 def render_template(text: str, values: Mapping[str, str | Sequence[str]]) -> str:
-    """Fill the ``@NAME@`` placeholders of a config template.
+    """Fill the ``@NAME@`` placeholders of a config template (comment lines stay as they are).
 
     A string value replaces ``@NAME@`` inside a JSON string; a list value replaces the whole
     string ``"@NAME@"`` by its items, so ``usernames: ["@WORKERS@"]`` becomes a list of names.
     A placeholder left without a value is an error (the config would name a file ``@CERTS@``).
     """
-    for name, value in values.items():
-        if isinstance(value, str):
-            text = text.replace(f"@{name}@", json.dumps(value)[1:-1])
-        else:
-            text = text.replace(f'"@{name}@"', ", ".join(json.dumps(v) for v in value))
-    left = sorted(set(re.findall(r"@([A-Z_]+)@", text)))
+    lines = text.splitlines(keepends=True)
+    for index, line in enumerate(lines):
+        if not line.lstrip().startswith("//"):
+            lines[index] = _fill(line, values)
+    left = sorted({name for line in lines if not line.lstrip().startswith("//")
+                   for name in re.findall(r"@([A-Z_]+)@", line)})
     if left:
         raise ValueError(f"no value for the placeholder(s) {', '.join(left)}")
-    return text
+    return "".join(lines)
+
+
+def _fill(line: str, values: Mapping[str, str | Sequence[str]]) -> str:
+    for name, value in values.items():
+        if isinstance(value, str):
+            line = line.replace(f"@{name}@", json.dumps(value)[1:-1])
+        else:
+            line = line.replace(f'"@{name}@"', ", ".join(json.dumps(v) for v in value))
+    return line
 
 
 def write_fleet(out: Path, templates: Path, run: str, router_hosts: Sequence[str],

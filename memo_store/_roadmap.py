@@ -4,13 +4,18 @@ A robot that must get from where it is to where a program virtually is moves by
 position-controlled straight segments in joint space. A segment from ``a`` to ``b`` passes
 through every grid configuration whose cell (the unit cube around it) the straight line meets,
 corners and edges included; a segment is usable only when all of them are known to be free.
-:meth:`Roadmap.plan` finds a shortest grid path (26-neighbourhood, a diagonal step allowed only
-when its whole unit box is known free) by breadth-first search, then covers it with as few
-straight segments as it can, always jumping to the farthest path configuration in plain view.
+
+:meth:`Roadmap.plan` searches the known-free grid breadth-first (26-neighbourhood, a diagonal
+step allowed only when its whole unit box is known free) with any-angle parents: a newly reached
+configuration takes its discoverer's parent as its own whenever that parent sees it along a
+usable segment (as in Theta*). The parent chain from the goal back to the start is a chain of
+usable segments; a last pass drops every waypoint the one before it can skip. Each segment is
+one robot move, so the fewer the better.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections import deque
@@ -32,45 +37,85 @@ def segment_cells(a: Sequence[int], b: Sequence[int]) -> list[Config]:
     Cell ``c`` covers ``[c - 1/2, c + 1/2]`` on each joint; a cell only touched at a corner or
     an edge counts (a conservative choice: the arm passes right next to it).
     """
-    a = tuple(int(v) for v in a)
-    b = tuple(int(v) for v in b)
-    delta = [bj - aj for aj, bj in zip(a, b, strict=True)]
+    origin = tuple(int(v) for v in a)
+    delta = tuple(int(bj) - aj for aj, bj in zip(origin, b, strict=True))
+    return [tuple(o + c for o, c in zip(origin, cell, strict=True)) for cell in _pattern(delta)]
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _pattern(delta: tuple[int, ...]) -> tuple[Config, ...]:
+    """:func:`segment_cells` from the origin to ``delta`` (cells are translation invariant)."""
+    zero = tuple(0 for _ in delta)
     # parameters where a coordinate crosses a cell border (a half-integer)
-    crossings = sorted({(k + 0.5 - aj) / dj
-                        for aj, dj in zip(a, delta, strict=True) if dj
-                        for k in range(min(aj, aj + dj), max(aj, aj + dj))})
-    cells: dict[Config, None] = {a: None}
+    crossings = sorted({(k + 0.5) / d for d in delta if d
+                        for k in (range(d) if d > 0 else range(d, 0))})
+    cells: dict[Config, None] = {zero: None}
     previous = 0.0
     for t in [*crossings, 1.0]:
         middle = (previous + t) / 2.0
-        cells[tuple(math.floor(aj + middle * dj + 0.5) for aj, dj in zip(a, delta, strict=True))
-              ] = None
+        cells[tuple(math.floor(middle * d + 0.5) for d in delta)] = None
         if t < 1.0:
-            for cell in _touching(a, delta, t):
+            for cell in _touching(delta, t):
                 cells[cell] = None
         previous = t
-    cells[b] = None
-    return list(cells)
+    cells[delta] = None
+    return tuple(cells)
 
 
-def _touching(a: Config, delta: list[int], t: float) -> list[Config]:
+def _touching(delta: tuple[int, ...], t: float) -> list[Config]:
     """The cells around the point at parameter ``t`` (both sides of each border it is on)."""
     choices = []
-    for aj, dj in zip(a, delta, strict=True):
-        x = aj + t * dj
-        nearest = math.floor(x + 0.5)
+    for d in delta:
+        x = t * d
         on_border = abs((x + 0.5) - round(x + 0.5)) < _EPS
-        choices.append((round(x - 0.5), round(x + 0.5)) if on_border else (nearest,))
+        choices.append((round(x - 0.5), round(x + 0.5)) if on_border else (math.floor(x + 0.5),))
     return list(itertools.product(*choices))
 
 
 class Roadmap:
-    """Paths over a live boolean grid of known-free configurations."""
+    """Paths over a live boolean grid of known-free configurations (True = known free)."""
 
     def __init__(self, free: np.ndarray) -> None:
         self.free = free
-        self.shape = free.shape
-        self._offsets = [d for d in itertools.product((-1, 0, 1), repeat=free.ndim) if any(d)]
+        self.shape = tuple(free.shape)
+        padded = tuple(n + 2 for n in self.shape)
+        self._strides = tuple(int(np.prod(padded[j + 1:])) for j in range(len(padded)))
+        offsets = [d for d in itertools.product((-1, 0, 1), repeat=free.ndim) if any(d)]
+        self._steps = [(self._flat_delta(d), self._box(d)) for d in offsets]
+        self._flat_patterns: dict[Config, tuple[int, ...]] = {}
+        self._grid = b""
+
+    # indices in the padded copy (a border of unknown cells around the grid) ---------------
+
+    def _flat(self, config: Sequence[int]) -> int:
+        return sum((c + 1) * s for c, s in zip(config, self._strides, strict=True))
+
+    def _flat_delta(self, delta: Sequence[int]) -> int:
+        return sum(d * s for d, s in zip(delta, self._strides, strict=True))
+
+    def _config(self, flat: int) -> Config:
+        out = []
+        for stride in self._strides:
+            value, flat = divmod(flat, stride)
+            out.append(value - 1)
+        return tuple(out)
+
+    def _box(self, delta: tuple[int, ...]) -> tuple[int, ...]:
+        """Flat offsets of the unit box corners of a diagonal step (besides its two ends)."""
+        moving = [j for j, d in enumerate(delta) if d]
+        corners = []
+        for bits in itertools.product((0, 1), repeat=len(moving)):
+            if 0 < sum(bits) < len(moving):
+                corner = [0] * len(delta)
+                for j, bit in zip(moving, bits, strict=True):
+                    corner[j] = bit * delta[j]
+                corners.append(self._flat_delta(corner))
+        return tuple(corners)
+
+    def _snapshot(self) -> None:
+        self._grid = np.pad(self.free.astype(np.uint8), 1).tobytes()
+
+    # queries ------------------------------------------------------------------------------
 
     def is_free(self, config: Sequence[int]) -> bool:
         return all(0 <= c < n for c, n in zip(config, self.shape, strict=True)) and bool(
@@ -85,67 +130,66 @@ class Roadmap:
         segments; raises :class:`NoPathError` when the known-free configurations do not join
         them. ``start`` itself need not be known free (the robot is there)."""
         start, goal = tuple(start), tuple(goal)
+        for config in (start, goal):
+            if not all(0 <= c < n for c, n in zip(config, self.shape, strict=True)):
+                raise NoPathError(f"{list(config)} is outside the grid {list(self.shape)}")
         if start == goal:
             return []
         if not self.is_free(goal):
             raise NoPathError(f"the goal {list(goal)} is not known to be free")
-        if self._direct(start, goal):
+        self._snapshot()
+        s, g = self._flat(start), self._flat(goal)
+        if self._sees(s, g):
             return [goal]
-        return self._pull(self._grid_path(start, goal))
+        chain = self._search(s, g)
+        return [self._config(i) for i in self._shorten(chain)[1:]]
 
-    def _direct(self, a: Config, b: Config) -> bool:
-        return all(c == a or self.is_free(c) for c in segment_cells(a, b))
+    def _sees(self, a: int, b: int) -> bool:
+        """The segment between flat ``a`` and ``b`` passes only known-free cells (a aside)."""
+        grid = self._grid
+        return all(grid[a + o] for o in self._offsets(a, b))
 
-    def _grid_path(self, start: Config, goal: Config) -> list[Config]:
-        """Fewest unit steps from start to goal over known-free cells (breadth-first)."""
-        parent: dict[Config, Config | None] = {start: None}
-        queue = deque([start])
+    def _offsets(self, a: int, b: int) -> tuple[int, ...]:
+        ca, cb = self._config(a), self._config(b)
+        delta = tuple(y - x for x, y in zip(ca, cb, strict=True))
+        flat = self._flat_patterns.get(delta)
+        if flat is None:
+            flat = tuple(self._flat_delta(c) for c in _pattern(delta) if any(c))
+            self._flat_patterns[delta] = flat
+        return flat
+
+    def _search(self, s: int, g: int) -> list[int]:
+        """Breadth-first over known-free cells with any-angle parents; the chain s .. g."""
+        grid = self._grid
+        parent = {s: s}
+        queue = deque([s])
         while queue:
             here = queue.popleft()
-            for step in self._steps(here):
-                if step in parent:
+            up = parent[here]
+            for delta, box in self._steps:
+                there = here + delta
+                if there in parent or not grid[there] or not all(grid[here + c] for c in box):
                     continue
-                parent[step] = here
-                if step == goal:
-                    return _unwind(parent, goal)
-                queue.append(step)
-        raise NoPathError(f"no chain of known-free configurations joins {list(start)} to "
-                          f"{list(goal)}")
+                parent[there] = up if up != here and self._sees(up, there) else here
+                if there == g:
+                    return _unwind(parent, g)
+                queue.append(there)
+        raise NoPathError(f"no chain of known-free configurations joins "
+                          f"{list(self._config(s))} to {list(self._config(g))}")
 
-    def _steps(self, here: Config) -> list[Config]:
-        out = []
-        for delta in self._offsets:
-            there = tuple(h + d for h, d in zip(here, delta, strict=True))
-            if not self.is_free(there):
-                continue
-            if sum(1 for d in delta if d) > 1 and not self._box_free(here, delta):
-                continue
-            out.append(there)
-        return out
-
-    def _box_free(self, here: Config, delta: tuple[int, ...]) -> bool:
-        moving = [j for j, d in enumerate(delta) if d]
-        for corner in itertools.product((0, 1), repeat=len(moving)):
-            cell = list(here)
-            for j, bit in zip(moving, corner, strict=True):
-                cell[j] += bit * delta[j]
-            if tuple(cell) != here and not self.is_free(cell):
-                return False
-        return True
-
-    def _pull(self, path: list[Config]) -> list[Config]:
-        """Cover the grid path with straight segments, each to the farthest point in view."""
-        waypoints: list[Config] = []
+    def _shorten(self, chain: list[int]) -> list[int]:
+        """Jump from each kept waypoint to the farthest later one in plain view."""
+        kept = [chain[0]]
         i = 0
-        while i < len(path) - 1:
-            j = next(j for j in range(len(path) - 1, i, -1) if self._direct(path[i], path[j]))
-            waypoints.append(path[j])
-            i = j
-        return waypoints
+        while i < len(chain) - 1:
+            i = next(j for j in range(len(chain) - 1, i, -1) if self._sees(chain[i], chain[j])
+                     or j == i + 1)
+            kept.append(chain[i])
+        return kept
 
 
-def _unwind(parent: dict[Config, Config | None], goal: Config) -> list[Config]:
-    path = [goal]
-    while (previous := parent[path[-1]]) is not None:
-        path.append(previous)
-    return path[::-1]
+def _unwind(parent: dict[int, int], goal: int) -> list[int]:
+    chain = [goal]
+    while parent[chain[-1]] != chain[-1]:
+        chain.append(parent[chain[-1]])
+    return chain[::-1]

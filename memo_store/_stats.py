@@ -84,7 +84,7 @@ def wait_for_store(session: Any, keys: Keys | None = None, timeout_s: float = 10
 
 
 def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{100.0 * value:.2f} %"
+    return "-" if value is None else f"{100.0 * value:.3f} %"
 
 
 def _times(value: float | None) -> str:

@@ -1,6 +1,19 @@
 """Robots behind one interface: the ideal simulated arm, its worlds, and (later) hardware."""
 
 from ._arm import LINK_RADIUS, ArmGeometry, ArmObservation, Config, config_index, index_config
+from ._cspace import (
+    SOLUTION_PX,
+    CSpaceReport,
+    analyse_cspace,
+    effector_distances,
+    free_configurations,
+    greedy_rollout,
+    joint_marks,
+    neighbours,
+    reachable_configurations,
+    shortest_free_path,
+    solutions,
+)
 from ._errors import RobotError, RobotIOError, RobotStateError, WorldFileError
 from ._robot import ArmRobot, MotorCommand, Robot, RobotInfo, SimArm
 from ._world import (
@@ -18,10 +31,12 @@ __all__ = [
     "DEFAULT_LINKS",
     "LINK_RADIUS",
     "POSITIONS_PER_JOINT",
+    "SOLUTION_PX",
     "STEP_DEGREES",
     "ArmGeometry",
     "ArmObservation",
     "ArmRobot",
+    "CSpaceReport",
     "Config",
     "MotorCommand",
     "Rect",
@@ -33,9 +48,18 @@ __all__ = [
     "SimArm",
     "World",
     "WorldFileError",
+    "analyse_cspace",
     "config_index",
+    "effector_distances",
     "find_world",
+    "free_configurations",
+    "greedy_rollout",
     "index_config",
+    "joint_marks",
     "load_world",
+    "neighbours",
     "parse_world",
+    "reachable_configurations",
+    "shortest_free_path",
+    "solutions",
 ]

@@ -25,12 +25,13 @@ from ._world import POSITIONS_PER_JOINT, STEP_DEGREES
 __all__ = [
     "SOLUTION_PX",
     "CSpaceReport",
-    "analyse",
+    "analyse_cspace",
     "effector_distances",
     "free_configurations",
     "greedy_rollout",
     "joint_marks",
     "neighbours",
+    "reachable_configurations",
     "shortest_free_path",
     "solutions",
 ]
@@ -168,6 +169,21 @@ def shortest_free_path(geometry: ArmGeometry, start: Config, goal: Goal,
     return _walk_back(int(reached[0]), parent)
 
 
+def reachable_configurations(geometry: ArmGeometry, start: Config,
+                             free: np.ndarray | None = None) -> np.ndarray:
+    """Boolean array over all configurations: True where free single-step moves lead from start."""
+    free = free_configurations(geometry) if free is None else free
+    parent = np.full(SIZE, -1, dtype=np.int64)
+    origin = config_index(start)
+    if not free[origin]:
+        return parent >= 0
+    parent[origin] = origin
+    frontier = np.array([origin], dtype=np.int64)
+    while frontier.size:
+        frontier = _expand(frontier, free, parent)
+    return parent >= 0
+
+
 def _goal_mask(goal: Goal) -> np.ndarray:
     if callable(goal):
         return np.fromiter((goal(index_config(i)) for i in range(SIZE)), dtype=bool, count=SIZE)
@@ -245,7 +261,7 @@ class CSpaceReport:
     """The world's step budget, motor commands."""
 
 
-def analyse(geometry: ArmGeometry) -> tuple[CSpaceReport, list[Config] | None]:
+def analyse_cspace(geometry: ArmGeometry) -> tuple[CSpaceReport, list[Config] | None]:
     """All properties of ``geometry``'s world, plus one shortest path to a solution."""
     world = geometry.world
     marks = joint_marks(geometry)

@@ -302,7 +302,7 @@ class ErrorReply:
     reason: str
     """What was wrong and how to fix it."""
     code: str = "bad_request"
-    """'bad_request', 'version', 'unknown_run', 'internal'."""
+    """'bad_request', 'version', 'unknown_run', 'unavailable', 'internal'."""
     details: dict[str, Any] = field(default_factory=dict)
     """Extra machine-readable context."""
 

@@ -111,7 +111,7 @@ class Program:
             raise ProgramSyntaxError(
                 f"program is incomplete: {open_slots} more argument(s) expected", len(tokens)
             )
-        return cls(tuple(tokens), pset)  # type: ignore[arg-type]
+        return cls(tuple(tokens), pset)
 
     @classmethod
     def from_text(cls, text: str, pset: PrimitiveSet = REACHING) -> Program:

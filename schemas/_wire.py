@@ -7,6 +7,7 @@ and ``"type": "<message type>"``. A peer of another major version is refused wit
 
 from __future__ import annotations
 
+import builtins
 import math
 from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
@@ -51,7 +52,8 @@ def unpack(payload: bytes | bytearray | memoryview, expected: str | tuple[str, .
         data = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True)
     except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError,
             TypeError, RecursionError) as exc:
-        raise SchemaError(f"payload is not valid msgpack: {exc}") from None
+        detail = str(exc) or type(exc).__name__  # some msgpack errors carry no message
+        raise SchemaError(f"payload is not valid msgpack: {detail}") from None
     if not isinstance(data, dict):
         raise SchemaError(f"message must be a msgpack map, got {type(data).__name__}")
     _check_nesting(data, 0)
@@ -89,28 +91,32 @@ def _check_nesting(value: Any, depth: int) -> None:
 
 
 class Fields:
-    """Typed, range-checked access to a decoded map; every failure is a SchemaError."""
+    """Typed, range-checked access to a decoded map; every failure is a SchemaError.
 
-    def __init__(self, data: Any, where: str) -> None:
+    The accessors are named after the types they return, so inside this class the builtin
+    types are spelled ``builtins.str`` and so on.
+    """
+
+    def __init__(self, data: Any, where: builtins.str) -> None:
         if not isinstance(data, dict):
             raise SchemaError(f"{where} must be a map, got {type(data).__name__}")
         self.data: dict[str, Any] = data
         self.where = where
 
-    def _get(self, key: str, default: Any) -> Any:
+    def _get(self, key: builtins.str, default: Any) -> Any:
         if key in self.data:
             return self.data[key]
         if default is _REQUIRED:
             raise SchemaError(f"{self.where}: missing field {key!r}")
         return default
 
-    def _fail(self, key: str, what: str, value: Any) -> SchemaError:
+    def _fail(self, key: builtins.str, what: builtins.str, value: Any) -> SchemaError:
         shown = repr(value)
         shown = shown if len(shown) <= 60 else shown[:57] + "..."
         return SchemaError(f"{self.where}: field {key!r} must be {what}, got {shown}")
 
-    def str(self, key: str, *, max_len: int = 256, default: Any = None,
-            pattern: Callable[[str], bool] | None = None) -> str:
+    def str(self, key: builtins.str, *, max_len: builtins.int = 256, default: Any = None,
+            pattern: Callable[[builtins.str], builtins.bool] | None = None) -> builtins.str:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, str) or len(value) > max_len:
             raise self._fail(key, f"a string of at most {max_len} characters", value)
@@ -118,37 +124,41 @@ class Fields:
             raise self._fail(key, "a name of letters, digits, '-', '_' or '.'", value)
         return value
 
-    def int(self, key: str, *, lo: int, hi: int, default: Any = None) -> int:
+    def int(self, key: builtins.str, *, lo: builtins.int, hi: builtins.int,
+            default: Any = None) -> builtins.int:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
             raise self._fail(key, f"an integer in [{lo}, {hi}]", value)
         return value
 
-    def float(self, key: str, *, lo: float, hi: float, default: Any = None) -> float:
+    def float(self, key: builtins.str, *, lo: builtins.float, hi: builtins.float,
+              default: Any = None) -> builtins.float:
         value = self._get(key, _REQUIRED if default is None else default)
         if (not isinstance(value, (int, float)) or isinstance(value, bool)
                 or not math.isfinite(value) or not lo <= value <= hi):
             raise self._fail(key, f"a finite number in [{lo}, {hi}]", value)
         return float(value)
 
-    def bool(self, key: str, *, default: Any = None) -> bool:
+    def bool(self, key: builtins.str, *, default: Any = None) -> builtins.bool:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, bool):
             raise self._fail(key, "true or false", value)
         return value
 
-    def list(self, key: str, *, max_len: int, default: Any = None) -> list[Any]:
+    def list(self, key: builtins.str, *, max_len: builtins.int,
+             default: Any = None) -> builtins.list[Any]:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, list) or len(value) > max_len:
             raise self._fail(key, f"an array of at most {max_len} items", value)
         return value
 
-    def map(self, key: str, *, default: Any = None) -> Fields:
+    def map(self, key: builtins.str, *, default: Any = None) -> Fields:
         value = self._get(key, _REQUIRED if default is None else default)
         return Fields(value, f"{self.where}.{key}")
 
-    def each(self, key: str, *, max_len: int, decode: Callable[[Any, str], T],
-             default: Any = None) -> list[T]:
+    def each(self, key: builtins.str, *, max_len: builtins.int,
+             decode: Callable[[Any, builtins.str], T],
+             default: Any = None) -> builtins.list[T]:
         """Decode every item of an array with ``decode(item, where)``."""
         return [decode(item, f"{self.where}.{key}[{i}]")
                 for i, item in enumerate(self.list(key, max_len=max_len, default=default))]

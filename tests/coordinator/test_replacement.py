@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator import GPConfig, InverseTournament, ReplaceWorst, replacement_for
+from coordinator import GPConfig, InverseTournament, Replacement, ReplaceWorst, replacement_for
+
+
+def _slots(replacement: Replacement, fitnesses: list[float], child: float, draws: int,
+           rng: np.random.Generator) -> list[int]:
+    slots = [replacement.slot(fitnesses, child, rng) for _ in range(draws)]
+    assert None not in slots
+    return [s for s in slots if s is not None]
 
 
 def test_replace_worst_takes_the_least_fit_slot() -> None:
@@ -51,16 +58,15 @@ def test_inverse_tournament_loser_odds_follow_the_rank() -> None:
     rng = np.random.default_rng(3)
     n, size = 10, 3
     fitnesses = [float(i) for i in range(n)]  # index = rank from the bottom
-    counts = np.bincount([InverseTournament(size).slot(fitnesses, 100.0, rng)
-                          for _ in range(8000)], minlength=n)
+    counts = np.bincount(_slots(InverseTournament(size), fitnesses, 100.0, 8000, rng),
+                         minlength=n)
     expected = [((n - i) ** size - (n - i - 1) ** size) / n**size for i in range(n)]
     assert counts / 8000 == pytest.approx(expected, abs=0.02)
 
 
 def test_inverse_tournament_of_one_is_uniform_random_replacement() -> None:
     rng = np.random.default_rng(4)
-    counts = np.bincount([InverseTournament(1).slot([1.0] * 5, 1.0, rng) for _ in range(5000)],
-                         minlength=5)
+    counts = np.bincount(_slots(InverseTournament(1), [1.0] * 5, 1.0, 5000, rng), minlength=5)
     assert counts / 5000 == pytest.approx([0.2] * 5, abs=0.03)
 
 

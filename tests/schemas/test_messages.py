@@ -165,7 +165,8 @@ MESSAGES = st.one_of(
               rejected=st.integers(0, 10**12), wall_s=floats(0, 1e9),
               stop_reason=st.sampled_from(["", "solved", "stagnation", "budget"])),
     st.builds(ErrorReply, reason=st.text(max_size=4096),
-              code=st.sampled_from(["bad_request", "version", "unknown_run", "internal"]),
+              code=st.sampled_from(["bad_request", "version", "unknown_run", "unavailable",
+                                   "internal"]),
               details=st.dictionaries(st.text(max_size=8),
                                       st.integers(-5, 5) | st.text(max_size=5), max_size=4)),
 )

@@ -167,8 +167,9 @@ def test_a_payload_that_is_not_bytes_is_refused(payload: Any) -> None:
     pack("ack", {}) + b"\x00",                 # a valid message and trailing bytes
 ], ids=["reserved", "short map", "huge array", "huge string", "bad timestamp", "extra data"])
 def test_invalid_msgpack_is_refused(payload: bytes) -> None:
-    with pytest.raises(SchemaError, match="not valid msgpack"):
+    with pytest.raises(SchemaError, match="not valid msgpack") as caught:
         Ack.decode(payload)
+    assert caught.value.reason.split("msgpack: ", 1)[1], "the reason names the fault"
 
 
 def test_non_string_map_keys_are_refused() -> None:

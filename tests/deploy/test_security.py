@@ -1,0 +1,379 @@
+"""A secured fleet on loopback: TLS with client certificates, passwords and the router's ACL.
+
+The router runs the shipped ``deploy/router/router.json5`` and every component the config of
+its role, rendered by :func:`evofleet._certs.write_fleet` with certificates made for the test.
+zenoh drops what the access-control list refuses without telling the sender, so a refusal is
+observed as a put that never arrives or a query that gets no reply, next to the same action by
+the role allowed to do it (which does arrive). The router's own session sits inside the trust
+boundary (the ACL filters links, not the router's local session) and serves as the observer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+pytest.importorskip("cryptography")
+
+from evofleet._certs import (  # noqa: E402 - after the skips
+    issue_certificate,
+    make_authority,
+    render_template,
+    write_fleet,
+)
+from schemas import Status, TransportError, free_endpoint, open_session, zenoh_config  # noqa: E402
+
+pytestmark = pytest.mark.integration
+
+TEMPLATES = Path(__file__).resolve().parents[2] / "deploy" / "router"
+RUN, OTHER_RUN = "run-a", "run-b"
+USERS = ("coordinator", "memo", "monitor", "worker-1", "worker-2", "agent-arm1")
+SILENCE_S = 0.5
+"""How long a refused put is given to arrive anyway."""
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """Rendered configs and credentials of the test fleet, and its router's endpoint."""
+
+    configs: dict[str, Path]
+    certs: Path
+    endpoint: str
+    router: Any
+    """The router's own session: the observer inside the trust boundary."""
+
+    def connect(self, user: str) -> Any:
+        return open_session("client", connect=[self.endpoint],
+                            config_file=str(self.configs[user]))
+
+    def open_variant(self, user: str, changes: dict[str, str],
+                     endpoint: str | None = None) -> Any:
+        """Open ``user``'s config with ``changes`` (zenoh config path -> JSON5 value)."""
+        config = zenoh_config("client", connect=[endpoint or self.endpoint],
+                              config_file=str(self.configs[user]))
+        for path, value in changes.items():
+            config.insert_json5(path, value)
+        return zenoh.open(config)
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
+    out = tmp_path_factory.mktemp("fleet")
+    configs = write_fleet(out, TEMPLATES, RUN, ["127.0.0.1", "localhost"], USERS)
+    endpoint = tls(free_endpoint())
+    with open_session("router", listen=[endpoint], config_file=str(configs["router"])) as router:
+        yield Fleet(configs, out / "certs", endpoint, router)
+
+
+def tls(endpoint: str) -> str:
+    return endpoint.replace("tcp/", "tls/", 1)
+
+
+def answers(session: Any, key: str, payload: bytes | None = None,
+            timeout: float = 1.0) -> list[bytes]:
+    """Payloads of the ok replies to one get."""
+    return [reply.ok.payload.to_bytes()
+            for reply in session.get(key, payload=payload, timeout=timeout)
+            if reply.ok is not None]
+
+
+def serve(session: Any, key: str, answer: bytes) -> Any:
+    """A queryable replying ``answer`` on the key it was asked (as the fleet's services do)."""
+    return session.declare_queryable(key, lambda query: query.reply(query.key_expr, answer))
+
+
+class Inbox:
+    """Samples a subscriber received, for waiting on one or making sure one never came."""
+
+    def __init__(self) -> None:
+        self.keys: list[str] = []
+        self._changed = threading.Condition()
+
+    def __call__(self, sample: Any) -> None:
+        with self._changed:
+            self.keys.append(str(sample.key_expr))
+            self._changed.notify_all()
+
+    def wait_for(self, key: str, timeout: float = 3.0) -> bool:
+        with self._changed:
+            return self._changed.wait_for(lambda: key in self.keys, timeout)
+
+
+def observe(session: Any, key: str = "evofleet/**") -> tuple[Inbox, Any]:
+    inbox = Inbox()
+    return inbox, session.declare_subscriber(key, inbox)
+
+
+def settle() -> None:
+    """Let fresh declarations reach the router before they are relied on."""
+    time.sleep(0.2)
+
+
+# ------------------------------------------------------------------ configs
+@pytest.mark.parametrize("user", ["router", *USERS])
+def test_every_rendered_config_loads(fleet: Fleet, user: str) -> None:
+    settings = [line for line in fleet.configs[user].read_text().splitlines()
+                if not line.lstrip().startswith("//")]
+    assert not any(re.search(r"@[A-Z_]+@", line) for line in settings)
+    config = zenoh.Config.from_file(str(fleet.configs[user]))
+    assert "tls" in json.loads(config.get_json("transport/link/protocols"))
+    assert json.loads(config.get_json("transport/link/tls/enable_mtls")) is True
+
+
+def test_a_placeholder_without_a_value_is_an_error() -> None:
+    with pytest.raises(ValueError, match="RUN"):
+        render_template('{ key_exprs: ["evofleet/@RUN@/jobs"] }', {"CERTS": "/etc"})
+
+
+# ------------------------------------------------------------------ authentication
+def test_a_component_with_its_certificate_and_password_connects(fleet: Fleet) -> None:
+    with fleet.connect("worker-1") as session:
+        assert str(session.zid())
+        assert any(str(fleet.router.zid()) == str(z) for z in session.info.routers_zid())
+
+
+@pytest.mark.parametrize("changes", [
+    pytest.param({"transport/auth/usrpwd": "{}", "transport/link/tls/enable_mtls": "false"},
+                 id="no-credentials-at-all"),
+    pytest.param({"transport/auth/usrpwd": "{}"}, id="certificate-but-no-password"),
+    pytest.param({"transport/auth/usrpwd/password": '"not-the-password"'},
+                 id="wrong-password"),
+    pytest.param({"transport/auth/usrpwd/user": '"worker-9"'}, id="unknown-user"),
+    pytest.param({"transport/link/tls/enable_mtls": "false"},
+                 id="password-but-no-client-certificate"),
+])
+def test_a_client_without_valid_credentials_cannot_connect(fleet: Fleet,
+                                                           changes: dict[str, str]) -> None:
+    with pytest.raises(zenoh.ZError, match="Unable to connect"):
+        fleet.open_variant("worker-1", changes)
+
+
+def test_a_certificate_from_another_authority_is_refused(fleet: Fleet, tmp_path: Path) -> None:
+    rogue = issue_certificate(make_authority(tmp_path, "rogue CA"), tmp_path, "worker-1")
+    with pytest.raises(zenoh.ZError, match="Unable to connect"):
+        fleet.open_variant("worker-1", {
+            "transport/link/tls/connect_certificate": json.dumps(str(rogue.certificate)),
+            "transport/link/tls/connect_private_key": json.dumps(str(rogue.private_key))})
+
+
+def test_a_plain_tcp_client_cannot_connect(fleet: Fleet) -> None:
+    plain = fleet.endpoint.replace("tls/", "tcp/", 1)
+    with pytest.raises(TransportError):
+        open_session("client", connect=[plain])
+
+
+# ------------------------------------------------------------------ access control: workers
+def test_a_worker_does_its_job_result_and_memo_queries(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        coordinator, memo, worker = (stack.enter_context(fleet.connect(user))
+                                     for user in ("coordinator", "memo", "worker-1"))
+        for verb in ("jobs", "results", "status"):
+            stack.enter_context(serve(coordinator, f"evofleet/{RUN}/{verb}", verb.encode()))
+        for verb in ("open", "lookup", "scan", "observe", "report"):
+            stack.enter_context(serve(memo, f"evofleet/memo/*/{verb}", verb.encode()))
+        tokens, watch = observe_liveliness(coordinator, f"evofleet/{RUN}/workers/*")
+        stack.enter_context(watch)
+        events, subscriber = observe(worker, "evofleet/memo/*/events")
+        stack.enter_context(subscriber)
+        settle()
+
+        assert answers(worker, f"evofleet/{RUN}/jobs", b"request") == [b"jobs"]
+        assert answers(worker, f"evofleet/{RUN}/results", b"results") == [b"results"]
+        for verb in ("open", "lookup", "scan", "observe", "report"):
+            assert answers(worker, f"evofleet/memo/arm3.A.ideal.sim/{verb}") == [verb.encode()]
+        memo.put("evofleet/memo/arm3.A.ideal.sim/events", b"new")
+        assert events.wait_for("evofleet/memo/arm3.A.ideal.sim/events")
+        stack.enter_context(worker.liveliness().declare_token(f"evofleet/{RUN}/workers/worker-1"))
+        assert tokens.wait_for(f"evofleet/{RUN}/workers/worker-1")
+
+
+def observe_liveliness(session: Any, key: str) -> tuple[Inbox, Any]:
+    inbox = Inbox()
+    return inbox, session.liveliness().declare_subscriber(key, inbox, history=True)
+
+
+def test_a_worker_cannot_reach_another_runs_keys(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        worker = stack.enter_context(fleet.connect("worker-1"))
+        # The router itself answers everything: only the ACL stands between it and the worker.
+        stack.enter_context(serve(fleet.router, "evofleet/**", b"router"))
+        settle()
+
+        assert answers(worker, f"evofleet/{RUN}/jobs") == [b"router"]  # the control
+        assert answers(worker, f"evofleet/{OTHER_RUN}/jobs") == []
+        assert answers(worker, f"evofleet/{OTHER_RUN}/results", b"results") == []
+        assert answers(worker, "evofleet/*/jobs") == []  # workers must name their run
+        stack.enter_context(worker.liveliness().declare_token(
+            f"evofleet/{OTHER_RUN}/workers/worker-1"))
+        stack.enter_context(worker.liveliness().declare_token(f"evofleet/{RUN}/workers/worker-1"))
+        settle()
+        alive = {str(reply.ok.key_expr) for reply in
+                 fleet.router.liveliness().get("evofleet/**", timeout=1.0) if reply.ok}
+        assert alive == {f"evofleet/{RUN}/workers/worker-1"}
+
+
+def test_a_worker_cannot_publish_progress_or_serve_status(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        worker, monitor = (stack.enter_context(fleet.connect(user))
+                           for user in ("worker-1", "monitor"))
+        seen, subscriber = observe(fleet.router)
+        stack.enter_context(subscriber)
+        stack.enter_context(serve(worker, f"evofleet/{RUN}/status", b"forged status"))
+        stack.enter_context(serve(worker, "evofleet/memo/*/lookup", b"forged entries"))
+        settle()
+
+        worker.put(f"evofleet/{RUN}/progress", b"forged progress")
+        worker.put("evofleet/agents/arm1/command", b"sentinel")  # allowed, sent after
+        assert seen.wait_for("evofleet/agents/arm1/command")
+        assert f"evofleet/{RUN}/progress" not in seen.keys
+        assert answers(monitor, f"evofleet/{RUN}/status") == []
+        with fleet.connect("worker-2") as other_worker:
+            assert answers(other_worker, "evofleet/memo/arm3.A.ideal.sim/lookup") == []
+
+
+# ------------------------------------------------------------------ access control: the rest
+def test_a_monitor_reads_status_and_memo_stats_only(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        coordinator, memo, monitor = (stack.enter_context(fleet.connect(user))
+                                      for user in ("coordinator", "memo", "monitor"))
+        for verb in ("jobs", "results", "status"):
+            stack.enter_context(serve(coordinator, f"evofleet/{RUN}/{verb}", verb.encode()))
+        stack.enter_context(serve(memo, "evofleet/memo/stats", b"stats"))
+        stack.enter_context(serve(memo, "evofleet/memo/*/lookup", b"lookup"))
+        seen, subscriber = observe(fleet.router)
+        stack.enter_context(subscriber)
+        settle()
+
+        assert answers(monitor, f"evofleet/{RUN}/status") == [b"status"]
+        assert answers(monitor, "evofleet/*/status") == [b"status"]
+        assert answers(monitor, "evofleet/memo/stats") == [b"stats"]
+        assert answers(monitor, f"evofleet/{RUN}/jobs", b"request") == []
+        assert answers(monitor, f"evofleet/{RUN}/results", b"results") == []
+        assert answers(monitor, "evofleet/memo/arm3.A.ideal.sim/lookup") == []
+        monitor.put(f"evofleet/{RUN}/progress", b"forged progress")
+        monitor.put("evofleet/memo/stats", b"forged stats")
+        time.sleep(SILENCE_S)
+        assert seen.keys == []
+
+
+def test_a_coordinator_cannot_serve_another_run(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        stray, own = (stack.enter_context(fleet.connect("coordinator")) for _ in range(2))
+        for verb in ("jobs", "results", "status"):
+            stack.enter_context(serve(stray, f"evofleet/{OTHER_RUN}/{verb}", b"other"))
+        stack.enter_context(serve(own, f"evofleet/{RUN}/status", b"own"))
+        settle()
+        assert answers(fleet.router, "evofleet/*/status") == [b"own"]
+        assert answers(fleet.router, f"evofleet/{OTHER_RUN}/jobs") == []
+        assert answers(fleet.router, f"evofleet/{OTHER_RUN}/results") == []
+
+
+def test_a_robot_agent_uses_its_own_keys_only(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        agent = stack.enter_context(fleet.connect("agent-arm1"))
+        seen, subscriber = observe(fleet.router)
+        stack.enter_context(subscriber)
+        settle()
+
+        agent.put("evofleet/agents/arm2/state", b"not mine")
+        agent.put(f"evofleet/{RUN}/progress", b"not mine")
+        agent.put("evofleet/memo/arm3.A.ideal.sim/events", b"not mine")
+        agent.put("evofleet/agents/arm1/state", b"mine")  # sent last
+        assert seen.wait_for("evofleet/agents/arm1/state")
+        assert seen.keys == ["evofleet/agents/arm1/state"]
+        assert answers(agent, f"evofleet/{RUN}/status") == []
+
+
+# ------------------------------------------------------------------ routers and the CLI
+def test_routers_of_one_fleet_forward_to_each_other(fleet: Fleet) -> None:
+    edge_endpoint = tls(free_endpoint())
+    with ExitStack() as stack:
+        stack.enter_context(open_session("router", listen=[edge_endpoint],
+                                         connect=[fleet.endpoint],
+                                         config_file=str(fleet.configs["router"])))
+        coordinator = stack.enter_context(fleet.connect("coordinator"))
+        worker = stack.enter_context(open_session(
+            "client", connect=[edge_endpoint], config_file=str(fleet.configs["worker-1"])))
+        stack.enter_context(serve(coordinator, f"evofleet/{RUN}/jobs", b"jobs"))
+        wait_until(lambda: answers(worker, f"evofleet/{RUN}/jobs") == [b"jobs"], "the edge")
+        assert answers(worker, f"evofleet/{RUN}/status") == []  # the edge's ACL applies too
+
+
+def wait_until(predicate: Callable[[], bool], what: str, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path: Path) -> None:
+    """`evofleet router` listens where its file says; the others take --zenoh-config."""
+    endpoint = tls(free_endpoint())
+    router_file = tmp_path / "router.json5"
+    router_file.write_text(fleet.configs["router"].read_text()
+                           .replace("tls/0.0.0.0:7447", endpoint))
+    # The clients dial the router their files name.
+    client_files = {user: tmp_path / f"{user}.json5" for user in ("coordinator", "worker-1",
+                                                                  "monitor")}
+    for user, path in client_files.items():
+        path.write_text(fleet.configs[user].read_text()
+                        .replace("tls/127.0.0.1:7447", endpoint))
+    started: list[subprocess.Popen[bytes]] = []
+
+    def start(name: str, *argv: str) -> subprocess.Popen[bytes]:
+        log = open(tmp_path / f"{name}.out", "wb")  # noqa: SIM115 - closed with the process
+        process = subprocess.Popen([sys.executable, "-m", "evofleet.cli", *argv],
+                                   stdout=log, stderr=subprocess.STDOUT,
+                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        started.append(process)
+        return process
+
+    try:
+        start("router", "router", "--zenoh-config", str(router_file))
+        wait_until(lambda: "router listening" in (tmp_path / "router.out").read_text(),
+                   "the router")
+        coordinator = start("coordinator", "coordinator", "--zenoh-config",
+                            str(client_files["coordinator"]), "--run", RUN, "--env", "A",
+                            "--population", "20", "--max-evaluations", "40",
+                            "--runs-dir", str(tmp_path / "runs"), "--json")
+        start("worker", "worker", "--zenoh-config", str(client_files["worker-1"]),
+              "--robot", "sim", "--run", RUN, "--id", "worker-1")
+        status = _status(client_files["monitor"], wait=coordinator)
+        assert status.run == RUN
+        coordinator.wait(60)
+        output = (tmp_path / "coordinator.out").read_text()
+        assert coordinator.returncode == 0, output
+        assert json.loads(output.strip().splitlines()[-1])["evaluations"] >= 40
+    finally:
+        for process in started:
+            if process.poll() is None:
+                process.kill()
+                process.wait(10)
+
+
+def _status(monitor_file: Path, wait: subprocess.Popen[bytes]) -> Status:
+    """`evofleet status` as the monitor, retried until the coordinator answers."""
+    deadline = time.monotonic() + 30
+    while True:
+        done = subprocess.run([sys.executable, "-m", "evofleet.cli", "status", "--json",
+                               "--zenoh-config", str(monitor_file), "--timeout", "1"],
+                              capture_output=True, text=True, timeout=30)
+        if done.returncode == 0:
+            return Status(**json.loads(done.stdout.splitlines()[0]))
+        assert done.returncode == 1, done.stderr  # 1: nobody answered yet; 2: refused
+        assert wait.poll() is None and time.monotonic() < deadline, done.stderr
+        time.sleep(0.2)
