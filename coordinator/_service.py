@@ -80,7 +80,7 @@ class CoordinatorService:
             (self.keys.status(self.config.run), self._on_status),
         ]
         queryables = [self.session.declare_queryable(key, complete=True) for key, _ in handlers]
-        threads = [threading.Thread(target=self._serve, args=(q, fn), daemon=True,
+        threads = [threading.Thread(target=self._serve, args=(q, key, fn), daemon=True,
                                     name=f"serve-{key}") for q, (key, fn) in
                    zip(queryables, handlers, strict=True)]
         alive = self.session.liveliness().declare_subscriber(
@@ -132,8 +132,9 @@ class CoordinatorService:
         self._write_outputs()
 
     # ----------------------------------------------------------------- serving
-    def _serve(self, queryable: zenoh.Queryable,
+    def _serve(self, queryable: zenoh.Queryable, key: str,
                handler: Callable[[bytes], bytes]) -> None:
+        """Answer on this run's own key, also to wildcard queries (so ACLs can be exact)."""
         for query in queryable:
             with query:
                 if self._stop.is_set():
@@ -142,7 +143,7 @@ class CoordinatorService:
                     continue
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 try:
-                    query.reply(query.key_expr, handler(payload))
+                    query.reply(key, handler(payload))
                 except ProtocolVersionError as exc:
                     self._reject(query, exc.reason, "version")
                 except SchemaError as exc:

@@ -5,8 +5,9 @@ throw-away set per test. Certificates are ECDSA P-256, keys are PKCS#8 PEM files
 rustls links load), every certificate names its holder in the subject common name, which the
 router's access-control list can match (``cert_common_names``).
 
-The ``cryptography`` package is needed only here (``pip install cryptography``, part of the
-``dev`` extra); it is imported when a certificate is made, so the rest of evofleet runs without it.
+The ``cryptography`` package is needed only here (``pip install 'evofleet[deploy]'``, also in
+the ``dev`` extra); it is imported when a certificate is made, so the rest of evofleet runs
+without it.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ __all__ = [
 ]
 
 DEFAULT_DAYS = 825
-"""Validity of an issued certificate, in days (the longest most TLS stacks accept)."""
+"""Validity of an issued certificate, in days; the router closes a link whose certificate
+expires (``close_link_on_expiration``), so issue new ones before."""
 
 
 @dataclass(frozen=True)
@@ -164,9 +166,12 @@ def write_fleet(out: Path, templates: Path, run: str, router_hosts: Sequence[str
     hosts (default: where it was written). The router certificate names every
     ``router_hosts`` entry, and the first one is what the clients dial. Returns user -> config.
     """
+    names = ["router", *[u for u in users if u != "router"]]
+    workers = [u for u in names if role_of(u) == "worker"]
+    if not workers:
+        raise ValueError("a fleet needs at least one worker (a user worker-<n>)")
     certs = out / "certs"
     authority = make_authority(certs)
-    names = ["router", *[u for u in users if u != "router"]]
     for user in names:
         issue_certificate(authority, certs, user,
                           router_hosts if role_of(user) == "router" else ())
@@ -174,7 +179,7 @@ def write_fleet(out: Path, templates: Path, run: str, router_hosts: Sequence[str
     values: dict[str, str | Sequence[str]] = {
         "CERTS": certs_path or str(certs.resolve()), "RUN": run, "ROUTER": router_hosts[0],
         "ROUTER_PASSWORD": passwords["router"],
-        "WORKERS": [u for u in names if role_of(u) == "worker"]}
+        "WORKERS": workers}
     configs = {}
     for user in names:
         text = (templates / ROLE_TEMPLATES[role_of(user)]).read_text()

@@ -27,8 +27,9 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help=f"zenoh endpoint to connect to (repeatable; default "
                              f"{DEFAULT_ENDPOINT})")
-    parser.add_argument("--config", metavar="ZENOH_CONFIG_FILE",
-                        help="zenoh configuration file (json5) instead of the built-in one")
+    parser.add_argument("--zenoh-config", "--config", dest="config", metavar="FILE",
+                        help="zenoh configuration file (json5) instead of the built-in one; "
+                             "--connect replaces its connect endpoints")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX,
                         help=f"first chunk of every key expression (default {DEFAULT_PREFIX})")
     parser.add_argument("--log-file", metavar="PATH", help="also write the log to this file")
@@ -71,8 +72,9 @@ def _logging(args: argparse.Namespace) -> None:
 
 
 def _session(args: argparse.Namespace) -> Any:
-    return _open_session("client", connect=args.connect or [DEFAULT_ENDPOINT],
-                         config_file=args.config)
+    # A config file names its own endpoints (e.g. a TLS router): no default on top of it.
+    endpoints = args.connect or ([] if args.config else [DEFAULT_ENDPOINT])
+    return _open_session("client", connect=endpoints, config_file=args.config)
 
 
 def _fail(message: str) -> int:

@@ -22,8 +22,8 @@ def add_zenoh_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--connect", action="append", metavar="ENDPOINT",
                        help=f"router endpoint to join (repeatable; default {DEFAULT_ENDPOINT})")
     group.add_argument("--zenoh-config", metavar="FILE",
-                       help="a zenoh JSON5 config file (TLS, credentials, ...); --connect adds "
-                       "endpoints to it")
+                       help="a zenoh JSON5 config file (TLS, credentials, ...); --connect "
+                       "replaces its connect endpoints")
     group.add_argument("--prefix", default=DEFAULT_PREFIX,
                        help=f"key expression prefix of the deployment (default {DEFAULT_PREFIX})")
 

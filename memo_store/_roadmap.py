@@ -1,24 +1,27 @@
 """The memo as a roadmap: chains of straight joint-space moves through known-free configurations.
 
 A robot that must get from where it is to where a program virtually is moves by
-position-controlled straight segments in joint space. A segment from ``a`` to ``b`` passes
-through every grid configuration whose cell (the unit cube around it) the straight line meets,
-corners and edges included; a segment is usable only when all of them are known to be free.
+position-controlled straight segments in joint space (a servo controller's timed group move,
+every joint arriving together). A segment from ``a`` to ``b`` passes through every grid
+configuration whose cell (the open unit cube around it) the straight line enters; a segment is
+usable only when all of them are known to be free. Where the line only touches a corner or an
+edge between cells, the arm is halfway between the two free configurations on either side, as
+it is halfway between the ends of any single servo step.
 
-:meth:`Roadmap.plan` searches the known-free grid breadth-first (26-neighbourhood, a diagonal
-step allowed only when its whole unit box is known free) with any-angle parents: a newly reached
-configuration takes its discoverer's parent as its own whenever that parent sees it along a
-usable segment (as in Theta*). The parent chain from the goal back to the start is a chain of
-usable segments; a last pass drops every waypoint the one before it can skip. Each segment is
-one robot move, so the fewer the better.
+:meth:`Roadmap.plan` searches the known-free grid breadth-first (26-neighbourhood: one step on
+any subset of the joints) with any-angle parents: a newly reached configuration takes its
+discoverer's parent as its own whenever that parent sees it along a usable segment (as in
+Theta*). The parent chain from the goal back to the start is a chain of usable segments; a last
+pass drops every waypoint the one before it can skip. Each segment is one robot move, so the
+fewer the better.
 """
 
 from __future__ import annotations
 
 import functools
+import heapq
 import itertools
 import math
-from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,10 +35,8 @@ _EPS = 1e-9
 
 
 def segment_cells(a: Sequence[int], b: Sequence[int]) -> list[Config]:
-    """Every grid configuration the straight joint-space segment ``a -> b`` passes through.
-
-    Cell ``c`` covers ``[c - 1/2, c + 1/2]`` on each joint; a cell only touched at a corner or
-    an edge counts (a conservative choice: the arm passes right next to it).
+    """Every grid configuration the straight joint-space segment ``a -> b`` passes through:
+    those whose open cell ``(c - 1/2, c + 1/2)`` on each joint the line enters, ends included.
     """
     origin = tuple(int(v) for v in a)
     delta = tuple(int(bj) - aj for aj, bj in zip(origin, b, strict=True))
@@ -52,24 +53,13 @@ def _pattern(delta: tuple[int, ...]) -> tuple[Config, ...]:
     cells: dict[Config, None] = {zero: None}
     previous = 0.0
     for t in [*crossings, 1.0]:
-        middle = (previous + t) / 2.0
-        cells[tuple(math.floor(middle * d + 0.5) for d in delta)] = None
-        if t < 1.0:
-            for cell in _touching(delta, t):
-                cells[cell] = None
+        # between two consecutive crossings the line stays inside one cell
+        if t - previous > _EPS:
+            middle = (previous + t) / 2.0
+            cells[tuple(math.floor(middle * d + 0.5) for d in delta)] = None
         previous = t
     cells[delta] = None
     return tuple(cells)
-
-
-def _touching(delta: tuple[int, ...], t: float) -> list[Config]:
-    """The cells around the point at parameter ``t`` (both sides of each border it is on)."""
-    choices = []
-    for d in delta:
-        x = t * d
-        on_border = abs((x + 0.5) - round(x + 0.5)) < _EPS
-        choices.append((round(x - 0.5), round(x + 0.5)) if on_border else (math.floor(x + 0.5),))
-    return list(itertools.product(*choices))
 
 
 class Roadmap:
@@ -81,7 +71,7 @@ class Roadmap:
         padded = tuple(n + 2 for n in self.shape)
         self._strides = tuple(int(np.prod(padded[j + 1:])) for j in range(len(padded)))
         offsets = [d for d in itertools.product((-1, 0, 1), repeat=free.ndim) if any(d)]
-        self._steps = [(self._flat_delta(d), self._box(d)) for d in offsets]
+        self._steps = [(self._flat_delta(d), self._between(d)) for d in offsets]
         self._flat_patterns: dict[Config, tuple[int, ...]] = {}
         self._grid = b""
 
@@ -100,17 +90,10 @@ class Roadmap:
             out.append(value - 1)
         return tuple(out)
 
-    def _box(self, delta: tuple[int, ...]) -> tuple[int, ...]:
-        """Flat offsets of the unit box corners of a diagonal step (besides its two ends)."""
-        moving = [j for j, d in enumerate(delta) if d]
-        corners = []
-        for bits in itertools.product((0, 1), repeat=len(moving)):
-            if 0 < sum(bits) < len(moving):
-                corner = [0] * len(delta)
-                for j, bit in zip(moving, bits, strict=True):
-                    corner[j] = bit * delta[j]
-                corners.append(self._flat_delta(corner))
-        return tuple(corners)
+    def _between(self, delta: tuple[int, ...]) -> tuple[int, ...]:
+        """Flat offsets of the cells a step passes besides its two ends (none for unit steps;
+        kept general so that a step is allowed exactly when its segment is usable)."""
+        return tuple(self._flat_delta(c) for c in _pattern(delta) if any(c) and c != delta)
 
     def _snapshot(self) -> None:
         self._grid = np.pad(self.free.astype(np.uint8), 1).tobytes()
@@ -159,23 +142,40 @@ class Roadmap:
         return flat
 
     def _search(self, s: int, g: int) -> list[int]:
-        """Breadth-first over known-free cells with any-angle parents; the chain s .. g."""
-        grid = self._grid
+        """Theta*: A* over known-free cells where a configuration may take its discoverer's
+        parent as its own when that parent sees it; the chain of waypoints s .. g."""
+        grid, goal = self._grid, self._config(g)
+        cost = {s: 0.0}
         parent = {s: s}
-        queue = deque([s])
-        while queue:
-            here = queue.popleft()
+        done: set[int] = set()
+        frontier = [(self._distance(self._config(s), goal), s)]
+        while frontier:
+            _, here = heapq.heappop(frontier)
+            if here == g:
+                return _unwind(parent, g)
+            if here in done:
+                continue
+            done.add(here)
             up = parent[here]
-            for delta, box in self._steps:
+            for delta, between in self._steps:
                 there = here + delta
-                if there in parent or not grid[there] or not all(grid[here + c] for c in box):
+                if (there in done or not grid[there]
+                        or not all(grid[here + c] for c in between)):
                     continue
-                parent[there] = up if up != here and self._sees(up, there) else here
-                if there == g:
-                    return _unwind(parent, g)
-                queue.append(there)
+                where = self._config(there)
+                via, base = (up, cost[up]) if up != here and self._sees(up, there) else (
+                    here, cost[here])
+                total = base + self._distance(self._config(via), where)
+                if total < cost.get(there, math.inf):
+                    cost[there] = total
+                    parent[there] = via
+                    heapq.heappush(frontier, (total + self._distance(where, goal), there))
         raise NoPathError(f"no chain of known-free configurations joins "
                           f"{list(self._config(s))} to {list(self._config(g))}")
+
+    @staticmethod
+    def _distance(a: Config, b: Config) -> float:
+        return math.dist(a, b)
 
     def _shorten(self, chain: list[int]) -> list[int]:
         """Jump from each kept waypoint to the farthest later one in plain view."""

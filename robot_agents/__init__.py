@@ -1,4 +1,6 @@
-"""Robots behind one interface: the ideal simulated arm, its worlds, and (later) hardware."""
+"""Robots behind one interface: the ideal simulated arm, its worlds, the emulated and real arm."""
+
+from typing import TYPE_CHECKING, Any
 
 from ._arm import LINK_RADIUS, ArmGeometry, ArmObservation, Config, config_index, index_config
 from ._cspace import (
@@ -14,7 +16,16 @@ from ._cspace import (
     shortest_free_path,
     solutions,
 )
-from ._errors import RobotError, RobotIOError, RobotStateError, WorldFileError
+from ._errors import (
+    CalibrationError,
+    JointLimitError,
+    RobotError,
+    RobotIOError,
+    RobotStateError,
+    SerialProtocolError,
+    VisionError,
+    WorldFileError,
+)
 from ._robot import ArmRobot, MotorCommand, Robot, RobotInfo, SimArm
 from ._world import (
     DEFAULT_LINKS,
@@ -28,29 +39,68 @@ from ._world import (
 )
 
 __all__ = [
+    "BOARD_PATTERN",
     "DEFAULT_LINKS",
+    "EMULATED_DEVICES",
     "LINK_RADIUS",
     "POSITIONS_PER_JOINT",
     "SOLUTION_PX",
+    "SSC32",
     "STEP_DEGREES",
     "ArmGeometry",
     "ArmObservation",
     "ArmRobot",
+    "ArmVision",
     "CSpaceReport",
+    "CalibrationError",
+    "CameraCalibration",
+    "CameraModel",
+    "CameraSource",
     "Config",
+    "DeviceEmulator",
+    "EmulatedArm",
+    "EmulatedRig",
+    "JointLimitError",
+    "JointServo",
+    "Maestro",
+    "MaestroProtocol",
+    "MjpegServer",
     "MotorCommand",
+    "NoiseModel",
+    "PhysicalArm",
+    "PhysicalSettings",
+    "PtyPort",
+    "RealClock",
     "Rect",
+    "RigCamera",
+    "RigDriver",
     "Robot",
     "RobotError",
     "RobotIOError",
     "RobotInfo",
     "RobotStateError",
+    "SSC32Protocol",
+    "Scene",
+    "SerialProtocolError",
+    "SerialServoDriver",
+    "ServoBank",
+    "ServoDriver",
+    "ServoMap",
     "SimArm",
+    "StopGuard",
+    "VideoCaptureCamera",
+    "VirtualClock",
+    "VisionConfig",
+    "VisionError",
+    "VisionReading",
     "World",
     "WorldFileError",
     "analyse_cspace",
+    "calibrate_camera",
+    "collect_board_views",
     "config_index",
     "effector_distances",
+    "find_board",
     "find_world",
     "free_configurations",
     "greedy_rollout",
@@ -63,3 +113,93 @@ __all__ = [
     "shortest_free_path",
     "solutions",
 ]
+
+# Hardware, cameras and vision load OpenCV and pyserial: imported on first use, so that the
+# simulated robots stay light.
+_LAZY = {
+    "BOARD_PATTERN": "._calibration",
+    "CameraCalibration": "._calibration",
+    "calibrate_camera": "._calibration",
+    "collect_board_views": "._calibration",
+    "find_board": "._calibration",
+    "EMULATED_DEVICES": "._device_emulators",
+    "DeviceEmulator": "._device_emulators",
+    "MaestroProtocol": "._device_emulators",
+    "PtyPort": "._device_emulators",
+    "SSC32Protocol": "._device_emulators",
+    "CameraModel": "._emulated",
+    "EmulatedArm": "._emulated",
+    "EmulatedRig": "._emulated",
+    "NoiseModel": "._emulated",
+    "RigCamera": "._emulated",
+    "RigDriver": "._emulated",
+    "ServoBank": "._emulated",
+    "Maestro": "._maestro",
+    "MjpegServer": "._mjpeg",
+    "CameraSource": "._physical",
+    "PhysicalArm": "._physical",
+    "PhysicalSettings": "._physical",
+    "RealClock": "._physical",
+    "VideoCaptureCamera": "._physical",
+    "VirtualClock": "._physical",
+    "SerialServoDriver": "._serial_base",
+    "ServoDriver": "._serial_base",
+    "StopGuard": "._serial_base",
+    "JointServo": "._servo_map",
+    "ServoMap": "._servo_map",
+    "SSC32": "._ssc32",
+    "ArmVision": "._vision",
+    "Scene": "._vision",
+    "VisionConfig": "._vision",
+    "VisionReading": "._vision",
+}
+
+if TYPE_CHECKING:
+    from ._calibration import (
+        BOARD_PATTERN,
+        CameraCalibration,
+        calibrate_camera,
+        collect_board_views,
+        find_board,
+    )
+    from ._device_emulators import (
+        EMULATED_DEVICES,
+        DeviceEmulator,
+        MaestroProtocol,
+        PtyPort,
+        SSC32Protocol,
+    )
+    from ._emulated import (
+        CameraModel,
+        EmulatedArm,
+        EmulatedRig,
+        NoiseModel,
+        RigCamera,
+        RigDriver,
+        ServoBank,
+    )
+    from ._maestro import Maestro
+    from ._mjpeg import MjpegServer
+    from ._physical import (
+        CameraSource,
+        PhysicalArm,
+        PhysicalSettings,
+        RealClock,
+        VideoCaptureCamera,
+        VirtualClock,
+    )
+    from ._serial_base import SerialServoDriver, ServoDriver, StopGuard
+    from ._servo_map import JointServo, ServoMap
+    from ._ssc32 import SSC32
+    from ._vision import ArmVision, Scene, VisionConfig, VisionReading
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'robot_agents' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value

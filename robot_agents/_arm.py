@@ -38,6 +38,9 @@ Config = tuple[int, int, int]
 LINK_RADIUS = 2.0
 """Half the drawn thickness of a link, px: the margin kept from obstacles."""
 N = POSITIONS_PER_JOINT
+# A segment's box is widened by this beyond its radius before it is compared with the
+# obstacles' boxes, so that rounding cannot make the quick test skip a query that would hit.
+_BOX_MARGIN = 1e-6
 
 
 def config_index(config: Sequence[int]) -> int:
@@ -72,6 +75,7 @@ class ArmGeometry:
     def __init__(self, world: World) -> None:
         self.world = world
         self._space = pymunk.Space()
+        self._boxes = [(r.x0, r.y0, r.x1, r.y1) for r in world.obstacles]
         for rect in world.obstacles:
             corners = [(rect.x0, rect.y0), (rect.x1, rect.y0), (rect.x1, rect.y1),
                        (rect.x0, rect.y1)]
@@ -99,7 +103,16 @@ class ArmGeometry:
     def segment_hits(self, a: tuple[float, float], b: tuple[float, float],
                      radius: float = LINK_RADIUS) -> bool:
         """True when the segment ``a-b`` of ``radius`` overlaps an obstacle."""
-        if not self.world.obstacles:
+        # pymunk reports only shapes whose boxes overlap the segment's box; test the boxes
+        # here first, so the usual case (no obstacle near) costs no query.
+        reach = radius + _BOX_MARGIN
+        (ax, ay), (bx, by) = a, b
+        left, right = (ax - reach, bx + reach) if ax <= bx else (bx - reach, ax + reach)
+        top, bottom = (ay - reach, by + reach) if ay <= by else (by - reach, ay + reach)
+        for x0, y0, x1, y1 in self._boxes:
+            if x0 <= right and left <= x1 and y0 <= bottom and top <= y1:
+                break
+        else:
             return False
         probe = self._probe
         probe.unsafe_set_endpoints(a, b)
@@ -110,9 +123,14 @@ class ArmGeometry:
     def hits(self, marks: Sequence[tuple[float, float]]) -> bool:
         """Collision of an arm drawn through ``marks`` (obstacles or image border)."""
         w, h = self.world.width, self.world.height
-        if any(not (0.0 <= x < w and 0.0 <= y < h) for x, y in marks):
-            return True
-        return any(self.segment_hits(marks[i], marks[i + 1]) for i in range(len(marks) - 1))
+        for x, y in marks:
+            if not (0.0 <= x < w and 0.0 <= y < h):
+                return True
+        segment_hits = self.segment_hits
+        for i in range(len(marks) - 1):
+            if segment_hits(marks[i], marks[i + 1]):
+                return True
+        return False
 
     def sees(self, effector: tuple[float, float]) -> bool:
         """Line of sight from the end effector to the target centre."""
@@ -120,10 +138,14 @@ class ArmGeometry:
 
     def observe(self, config: Sequence[int]) -> ArmObservation:
         """The ideal camera's observation at ``config`` (cached)."""
-        key = config_index(config)
+        # Every motor command of every evaluation comes here: config_index is inlined.
+        key = (config[0] * N + config[1]) * N + config[2]
         cached = self._cache.get(key)
         if cached is not None:
             return cached
+        return self._observe_new(key, config)
+
+    def _observe_new(self, key: int, config: Sequence[int]) -> ArmObservation:
         marks = self.points(config)
         tx, ty = self.world.target
         ex, ey = marks[-1]

@@ -261,11 +261,15 @@ class CSpaceReport:
     """The world's step budget, motor commands."""
 
 
-def analyse_cspace(geometry: ArmGeometry) -> tuple[CSpaceReport, list[Config] | None]:
-    """All properties of ``geometry``'s world, plus one shortest path to a solution."""
+def analyse_cspace(geometry: ArmGeometry, free: np.ndarray | None = None
+                   ) -> tuple[CSpaceReport, list[Config] | None]:
+    """All properties of ``geometry``'s world, plus one shortest path to a solution.
+
+    ``free`` is the world's :func:`free_configurations`, when the caller has it already.
+    """
     world = geometry.world
     marks = joint_marks(geometry)
-    free = free_configurations(geometry, marks)
+    free = free_configurations(geometry, marks) if free is None else free
     goal = free & (effector_distances(geometry, marks) <= SOLUTION_PX)
     path = shortest_free_path(geometry, world.start, goal, free)
     greedy_distance, greedy_path = greedy_rollout(geometry, world.start, world.steps)

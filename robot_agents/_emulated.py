@@ -446,15 +446,19 @@ class SceneRenderer:
 
     def _lens_maps(self) -> tuple[np.ndarray, np.ndarray]:
         """For each supersampled frame pixel, where in the canvas the lens takes it from."""
-        s, m = self.s, self.margin
-        w, h = self.camera.width, self.camera.height
-        jj, ii = np.meshgrid(np.arange(w * s), np.arange(h * s))
-        frame = np.stack([(jj.ravel() + 0.5) / s - 0.5, (ii.ravel() + 0.5) / s - 0.5], axis=1)
-        ideal, valid = self.camera.undistort(frame)
-        canvas = (ideal + m + 0.5) * s - 0.5
-        canvas[~valid] = -10.0
-        map_x = canvas[:, 0].reshape(h * s, w * s).astype(np.float32)
-        map_y = canvas[:, 1].reshape(h * s, w * s).astype(np.float32)
+        s, m, cam = self.s, self.margin, self.camera
+        cx, cy = cam.center
+        xs = (((np.arange(cam.width * s) + 0.5) / s - 0.5 - cx) / cam.focal_px)[None, :]
+        ys = (((np.arange(cam.height * s) + 0.5) / s - 0.5 - cy) / cam.focal_px)[:, None]
+        rd = np.hypot(xs, ys)
+        table = np.linspace(0.0, float(rd.max()) + 1e-9, 4096)
+        radius, ok = cam._undistort_radius(table)
+        stretch = np.interp(rd, table, np.where(table > 0, radius / np.maximum(table, 1e-12), 1.0))
+        valid = np.interp(rd, table, ok.astype(np.float64)) > 0.999
+        map_x = ((xs * stretch * cam.focal_px + cx + m + 0.5) * s - 0.5).astype(np.float32)
+        map_y = ((ys * stretch * cam.focal_px + cy + m + 0.5) * s - 0.5).astype(np.float32)
+        map_x[~valid] = -10.0
+        map_y[~valid] = -10.0
         # Fixed-point maps remap several times faster, at 1/32 canvas pixel.
         fixed_xy, fixed_frac = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
         return fixed_xy, fixed_frac
@@ -463,9 +467,11 @@ class SceneRenderer:
         canvas = np.full((self.canvas_size[1], self.canvas_size[0]), _grey(_BACKGROUND), np.uint8)
         world = self.world
         for rect in world.obstacles:
-            corners = [self._to_canvas(x, y) for x, y in
-                       ((rect.x0, rect.y0), (rect.x1, rect.y0), (rect.x1, rect.y1),
-                        (rect.x0, rect.y1))]
+            # cv2.fillPoly also fills the pixels its edges pass through: pull them in by half
+            # a canvas pixel so that the drawn rectangle covers exactly its area.
+            inset = 0.5 / self.s
+            x0, y0, x1, y1 = rect.x0 + inset, rect.y0 + inset, rect.x1 - inset, rect.y1 - inset
+            corners = [self._to_canvas(x, y) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
             cv2.fillPoly(canvas, [np.array(corners, np.int32)], _grey(_OBSTACLE), cv2.LINE_AA,
                          _SHIFT)
         self._circle(canvas, world.target, world.target_radius, _TARGET)

@@ -9,7 +9,7 @@ Exception tree::
     │   └── SerialProtocolError   a servo controller answered wrongly or not in time
     ├── JointLimitError           a servo position outside the calibration table or joint limits
     ├── VisionError               a camera frame in which the arm's marks cannot be found
-    └── CalibrationError          too few views of the calibration pattern, or a bad calibration file
+    └── CalibrationError          too few views of the chessboard, or a bad calibration file
 """
 
 from __future__ import annotations

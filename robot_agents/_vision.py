@@ -218,7 +218,7 @@ class ArmVision:
         for i in range(1, n):
             x, y, w, h = (int(stats[i, c]) for c in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
                                                        cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
-            rects.append(Rect(x - 0.5, y - 0.5, x + w - 0.5, y + h - 0.5))
+            rects.append(_edges(ideal, x, y, w, h))
         return tuple(sorted(rects, key=lambda r: (r.x0, r.y0)))
 
     # -- one frame --------------------------------------------------------------------------
@@ -379,6 +379,30 @@ class ArmVision:
 def geometry_in_image(points: Sequence[Point], world: World) -> bool:
     """Every point inside the world's image."""
     return all(0.0 <= x < world.width and 0.0 <= y < world.height for x, y in points)
+
+
+def _edges(ratio: np.ndarray, x: int, y: int, w: int, h: int) -> Rect:
+    """Sub-pixel sides of a dark rectangle whose mask box is (x, y, w, h).
+
+    Each side's position is the box side moved out by the summed darkness (0..1, as coverage)
+    of the pixels in a 3-pixel band across it, taken as the median along the side."""
+    height, width = ratio.shape
+    inner = ratio[y + 1:y + h - 1, x + 1:x + w - 1]
+    dark = float(np.median(inner)) if inner.size else float(ratio[y:y + h, x:x + w].min())
+    rows, cols = slice(y + 1, max(y + 2, y + h - 1)), slice(x + 1, max(x + 2, x + w - 1))
+
+    def cover(band: np.ndarray, axis: int) -> float:
+        darkness = np.clip((1.0 - band) / max(1e-6, 1.0 - dark), 0.0, 1.0)
+        return float(np.median(darkness, axis=axis).sum())
+
+    # At the image border the rectangle may go on beyond it: keep the box side there.
+    right, bottom = x + w - 1, y + h - 1
+    x0 = x - 0.5 if x < 2 else x + 0.5 - cover(ratio[rows, x - 2:x + 1], 0)
+    x1 = right + 0.5 if right + 2 >= width else right - 0.5 + cover(ratio[rows, right:right + 3], 0)
+    y0 = y - 0.5 if y < 2 else y + 0.5 - cover(ratio[y - 2:y + 1, cols], 1)
+    y1 = (bottom + 0.5 if bottom + 2 >= height
+          else bottom - 0.5 + cover(ratio[bottom:bottom + 3, cols], 1))
+    return Rect(x0, y0, x1, y1)
 
 
 def _window(ratio: np.ndarray, cx: float, cy: float, radius: float,

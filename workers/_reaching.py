@@ -5,12 +5,20 @@ until the step budget (motor commands) is used up or the end effector is within
 ``SUCCESS_PX`` of the target. Function nodes are lazy: a child runs only when Table 2 says so.
 Every motor command is one step, successful or not, so a program cannot stall the budget; a pass
 that issues no motor command at all ends the evaluation (it would repeat forever).
+
+Any :class:`MotionSource` is run through :class:`ArmBody`, one ``move`` per motor command. The
+ideal simulator (a plain :class:`GeometrySource`) has a faster path with the same outcome: the
+arm's state lives in closure variables, and since an observation there depends on the
+configuration alone, the state at the start of a pass (configuration and the four flags)
+determines the rest of the evaluation. When a pass starts from a state seen before, the arm is
+in a cycle until the budget ends, so the remaining whole cycles are counted without being run.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Protocol
 
 from robot_agents import POSITIONS_PER_JOINT, ArmGeometry, ArmObservation, Config
@@ -51,6 +59,7 @@ class GeometrySource:
     """The ideal simulator as a motion source: every observation comes from the model."""
 
     def __init__(self, geometry: ArmGeometry) -> None:
+        self.geometry = geometry
         self.observe = geometry.observe
 
     def begin(self, start: Config) -> ArmObservation:
@@ -90,22 +99,21 @@ class ArmBody:
         if self.steps >= self.budget or self.distance <= SUCCESS_PX:
             raise _Finished
         self.steps += 1
-        target = self.config.copy()
-        target[joint] += delta
-        moved = 0 <= target[joint] < POSITIONS_PER_JOINT
+        current = (self.config[0], self.config[1], self.config[2])
+        position = current[joint] + delta
         obs = None
-        if moved:
-            obs = self.source.move(tuple(self.config), tuple(target))  # type: ignore[arg-type]
-            moved = not obs.hit
+        if 0 <= position < POSITIONS_PER_JOINT:
+            target = current[:joint] + (position,) + current[joint + 1:]
+            obs = self.source.move(current, target)  # type: ignore[arg-type]
         hit = obs is not None and obs.hit
         if delta > 0:
             self.hit_plus = hit
         else:
             self.hit_minus = hit
-        if not moved or obs is None:
+        if obs is None or hit:
             self.last_closer = self.last_farther = False
             return False
-        self.config = target
+        self.config = list(target)
         self.trace.append(obs.config)
         self.last_closer = obs.distance < self.distance
         self.last_farther = obs.distance > self.distance
@@ -117,9 +125,9 @@ class ArmBody:
         """Table 1 of seed 000 as zero-argument callables."""
         motor = self.motor
         return {
-            "Sp": lambda: motor(0, 1), "Sm": lambda: motor(0, -1),
-            "Ep": lambda: motor(1, 1), "Em": lambda: motor(1, -1),
-            "Wp": lambda: motor(2, 1), "Wm": lambda: motor(2, -1),
+            "Sp": partial(motor, 0, 1), "Sm": partial(motor, 0, -1),
+            "Ep": partial(motor, 1, 1), "Em": partial(motor, 1, -1),
+            "Wp": partial(motor, 2, 1), "Wm": partial(motor, 2, -1),
             "Closer": lambda: self.last_closer,
             "Farther": lambda: self.last_farther,
             "HitPT": lambda: self.hit_plus,
@@ -145,22 +153,24 @@ def _if_not(c: Node, a: Node, b: Node) -> Node:
     return lambda: b() if c() else a()
 
 
-_FUNCTIONS: dict[str, Callable[..., Node]] = {
-    "IF": _if, "IF-AND": _if_and, "IF-OR": _if_or, "IF-NOT": _if_not,
+# Builder and arity of each function of Table 2.
+_FUNCTIONS: dict[str, tuple[Callable[..., Node], int]] = {
+    "IF": (_if, 3), "IF-AND": (_if_and, 4), "IF-OR": (_if_or, 4), "IF-NOT": (_if_not, 3),
 }
 
 
 def compile_program(program: Program, terminals: dict[str, Node]) -> Node:
     """Turn prefix tokens into one closure, built right to left with a stack."""
     stack: list[Node] = []
+    push, pop = stack.append, stack.pop
     for token in reversed(program.tokens):
-        builder = _FUNCTIONS.get(token)
-        if builder is None:
-            stack.append(terminals[token])
-            continue
-        arity = program.pset.arity(token)
-        children = [stack.pop() for _ in range(arity)]
-        stack.append(builder(*children))
+        function = _FUNCTIONS.get(token)
+        if function is None:
+            push(terminals[token])
+        elif function[1] == 3:
+            push(function[0](pop(), pop(), pop()))  # arguments are evaluated left to right
+        else:
+            push(function[0](pop(), pop(), pop(), pop()))
     return stack[0]
 
 
@@ -183,6 +193,9 @@ class Evaluation:
 def evaluate(program: Program, source: MotionSource, start: Config, budget: int,
              trace: list[Config] | None = None) -> Evaluation:
     """Run ``program`` from ``start`` for at most ``budget`` motor commands."""
+    if _is_plain_geometry(source):
+        return _evaluate_on_geometry(program, source.observe,  # type: ignore[attr-defined]
+                                     start, budget, trace)
     body = ArmBody(source, start, budget)
     root = compile_program(program, body.terminals())
     try:
@@ -195,6 +208,106 @@ def evaluate(program: Program, source: MotionSource, start: Config, budget: int,
         pass
     if trace is not None:
         trace.extend(body.trace)
-    return Evaluation(fitness=fitness_of(body.distance), distance=body.distance,
-                      moves=body.steps, solved=body.distance <= SUCCESS_PX,
-                      final=(body.config[0], body.config[1], body.config[2]))
+    return _outcome(body.distance, body.steps, body.config)
+
+
+def _outcome(distance: float, steps: int, config: list[int]) -> Evaluation:
+    return Evaluation(fitness=fitness_of(distance), distance=distance, moves=steps,
+                      solved=distance <= SUCCESS_PX, final=(config[0], config[1], config[2]))
+
+
+def _is_plain_geometry(source: MotionSource) -> bool:
+    """A GeometrySource whose begin and move are the model's (not overridden)."""
+    kind = type(source)
+    return (issubclass(kind, GeometrySource) and kind.begin is GeometrySource.begin
+            and kind.move is GeometrySource.move)
+
+
+def _evaluate_on_geometry(program: Program, observe: Callable[[Config], ArmObservation],
+                          start: Config, budget: int, trace: list[Config] | None
+                          ) -> Evaluation:
+    """:func:`evaluate` on the ideal simulator: the same outcome, computed faster.
+
+    The state is kept in this frame's closure variables, which the terminals read and write
+    without attribute look-ups; ``config`` is one list changed in place.
+    """
+    obs = observe(start)
+    config = list(start)
+    distance = obs.distance
+    steps = 0
+    closer = farther = hit_plus = hit_minus = False
+    record = trace.append if trace is not None else None
+
+    def motor_for(joint: int, delta: int) -> Node:
+        edge = POSITIONS_PER_JOINT - 1 if delta > 0 else 0  # no move past this position
+        clockwise = delta > 0
+
+        def motor() -> bool:
+            nonlocal obs, distance, steps, closer, farther, hit_plus, hit_minus
+            if steps >= budget or distance <= SUCCESS_PX:
+                raise _Finished
+            steps += 1
+            position = config[joint]
+            hit = False
+            if position != edge:
+                config[joint] = position + delta
+                seen = observe(config)  # type: ignore[arg-type]
+                if not seen.hit:
+                    if clockwise:
+                        hit_plus = False
+                    else:
+                        hit_minus = False
+                    closer, farther = seen.distance < distance, seen.distance > distance
+                    distance, obs = seen.distance, seen
+                    if record is not None:
+                        record(seen.config)
+                    return True
+                config[joint], hit = position, True
+            if clockwise:
+                hit_plus = hit
+            else:
+                hit_minus = hit
+            closer = farther = False
+            return False
+
+        return motor
+
+    terminals: dict[str, Node] = {
+        "Sp": motor_for(0, 1), "Sm": motor_for(0, -1), "Ep": motor_for(1, 1),
+        "Em": motor_for(1, -1), "Wp": motor_for(2, 1), "Wm": motor_for(2, -1),
+        "Closer": lambda: closer, "Farther": lambda: farther,
+        "HitPT": lambda: hit_plus, "HitNT": lambda: hit_minus,
+        "OnTarget": lambda: distance < ON_TARGET_PX, "See": lambda: obs.see,
+    }
+    root = compile_program(program, terminals)
+
+    def skip_cycles(first_steps: int, first_traced: int) -> None:
+        """Count the whole repeats of the cycle that began at ``first_steps``."""
+        nonlocal steps
+        period = steps - first_steps  # > 0: every pass of the cycle made a motor command
+        repeats = (budget - steps) // period
+        steps += repeats * period
+        if trace is not None:
+            trace.extend(trace[first_traced:] * repeats)
+
+    visited: dict[int, tuple[int, int]] | None = {}
+    try:
+        while distance > SUCCESS_PX:
+            if visited is not None:
+                # The pass-start state as one number: configuration and the four flags.
+                key = (((config[0] * POSITIONS_PER_JOINT + config[1]) * POSITIONS_PER_JOINT
+                        + config[2]) << 4 | closer << 3 | farther << 2 | hit_plus << 1
+                       | hit_minus)
+                first = visited.get(key)
+                if first is None:
+                    visited[key] = (steps, len(trace) if trace is not None else 0)
+                else:
+                    skip_cycles(*first)
+                    visited = None
+            before = steps
+            root()
+            if steps == before:
+                break
+    except _Finished:
+        pass
+    return _outcome(distance, steps, config)

@@ -34,7 +34,8 @@ from evofleet._certs import (  # noqa: E402 - after the skips
     render_template,
     write_fleet,
 )
-from schemas import Status, TransportError, free_endpoint, open_session, zenoh_config  # noqa: E402
+from memo_store import SPACE_VERBS  # noqa: E402
+from schemas import TransportError, free_endpoint, open_session, zenoh_config  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -50,7 +51,6 @@ class Fleet:
     """Rendered configs and credentials of the test fleet, and its router's endpoint."""
 
     configs: dict[str, Path]
-    certs: Path
     endpoint: str
     router: Any
     """The router's own session: the observer inside the trust boundary."""
@@ -59,10 +59,9 @@ class Fleet:
         return open_session("client", connect=[self.endpoint],
                             config_file=str(self.configs[user]))
 
-    def open_variant(self, user: str, changes: dict[str, str],
-                     endpoint: str | None = None) -> Any:
+    def open_variant(self, user: str, changes: dict[str, str]) -> Any:
         """Open ``user``'s config with ``changes`` (zenoh config path -> JSON5 value)."""
-        config = zenoh_config("client", connect=[endpoint or self.endpoint],
+        config = zenoh_config("client", connect=[self.endpoint],
                               config_file=str(self.configs[user]))
         for path, value in changes.items():
             config.insert_json5(path, value)
@@ -75,7 +74,7 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
     configs = write_fleet(out, TEMPLATES, RUN, ["127.0.0.1", "localhost"], USERS)
     endpoint = tls(free_endpoint())
     with open_session("router", listen=[endpoint], config_file=str(configs["router"])) as router:
-        yield Fleet(configs, out / "certs", endpoint, router)
+        yield Fleet(configs, endpoint, router)
 
 
 def tls(endpoint: str) -> str:
@@ -177,12 +176,13 @@ def test_a_plain_tcp_client_cannot_connect(fleet: Fleet) -> None:
 
 # ------------------------------------------------------------------ access control: workers
 def test_a_worker_does_its_job_result_and_memo_queries(fleet: Fleet) -> None:
+    """Every query a worker makes, memo verbs included: a new verb needs its ACL entry."""
     with ExitStack() as stack:
         coordinator, memo, worker = (stack.enter_context(fleet.connect(user))
                                      for user in ("coordinator", "memo", "worker-1"))
         for verb in ("jobs", "results", "status"):
             stack.enter_context(serve(coordinator, f"evofleet/{RUN}/{verb}", verb.encode()))
-        for verb in ("open", "lookup", "scan", "observe", "report"):
+        for verb in SPACE_VERBS:
             stack.enter_context(serve(memo, f"evofleet/memo/*/{verb}", verb.encode()))
         tokens, watch = observe_liveliness(coordinator, f"evofleet/{RUN}/workers/*")
         stack.enter_context(watch)
@@ -192,7 +192,7 @@ def test_a_worker_does_its_job_result_and_memo_queries(fleet: Fleet) -> None:
 
         assert answers(worker, f"evofleet/{RUN}/jobs", b"request") == [b"jobs"]
         assert answers(worker, f"evofleet/{RUN}/results", b"results") == [b"results"]
-        for verb in ("open", "lookup", "scan", "observe", "report"):
+        for verb in SPACE_VERBS:
             assert answers(worker, f"evofleet/memo/arm3.A.ideal.sim/{verb}") == [verb.encode()]
         memo.put("evofleet/memo/arm3.A.ideal.sim/events", b"new")
         assert events.wait_for("evofleet/memo/arm3.A.ideal.sim/events")
@@ -231,12 +231,12 @@ def test_a_worker_cannot_publish_progress_or_serve_status(fleet: Fleet) -> None:
                            for user in ("worker-1", "monitor"))
         seen, subscriber = observe(fleet.router)
         stack.enter_context(subscriber)
+        settle()
         stack.enter_context(serve(worker, f"evofleet/{RUN}/status", b"forged status"))
         stack.enter_context(serve(worker, "evofleet/memo/*/lookup", b"forged entries"))
-        settle()
-
         worker.put(f"evofleet/{RUN}/progress", b"forged progress")
-        worker.put("evofleet/agents/arm1/command", b"sentinel")  # allowed, sent after
+        # Allowed and sent last: once it is in, all of the above has reached the router.
+        worker.put("evofleet/agents/arm1/command", b"sentinel")
         assert seen.wait_for("evofleet/agents/arm1/command")
         assert f"evofleet/{RUN}/progress" not in seen.keys
         assert answers(monitor, f"evofleet/{RUN}/status") == []
@@ -272,10 +272,14 @@ def test_a_monitor_reads_status_and_memo_stats_only(fleet: Fleet) -> None:
 def test_a_coordinator_cannot_serve_another_run(fleet: Fleet) -> None:
     with ExitStack() as stack:
         stray, own = (stack.enter_context(fleet.connect("coordinator")) for _ in range(2))
-        for verb in ("jobs", "results", "status"):
-            stack.enter_context(serve(stray, f"evofleet/{OTHER_RUN}/{verb}", b"other"))
+        seen, subscriber = observe(fleet.router)
+        stack.enter_context(subscriber)
         stack.enter_context(serve(own, f"evofleet/{RUN}/status", b"own"))
         settle()
+        for verb in ("jobs", "results", "status"):
+            stack.enter_context(serve(stray, f"evofleet/{OTHER_RUN}/{verb}", b"other"))
+        stray.put(f"evofleet/{RUN}/progress", b"sentinel")  # allowed, sent last
+        assert seen.wait_for(f"evofleet/{RUN}/progress")
         assert answers(fleet.router, "evofleet/*/status") == [b"own"]
         assert answers(fleet.router, f"evofleet/{OTHER_RUN}/jobs") == []
         assert answers(fleet.router, f"evofleet/{OTHER_RUN}/results") == []
@@ -295,6 +299,19 @@ def test_a_robot_agent_uses_its_own_keys_only(fleet: Fleet) -> None:
         assert seen.wait_for("evofleet/agents/arm1/state")
         assert seen.keys == ["evofleet/agents/arm1/state"]
         assert answers(agent, f"evofleet/{RUN}/status") == []
+
+
+def test_a_worker_drives_a_robot_agent(fleet: Fleet) -> None:
+    with ExitStack() as stack:
+        agent, worker = (stack.enter_context(fleet.connect(user))
+                         for user in ("agent-arm1", "worker-1"))
+        stack.enter_context(serve(agent, "evofleet/agents/arm1/move", b"moved"))
+        states, subscriber = observe(worker, "evofleet/agents/arm1/state")
+        stack.enter_context(subscriber)
+        settle()
+        assert answers(worker, "evofleet/agents/arm1/move", b"command") == [b"moved"]
+        agent.put("evofleet/agents/arm1/state", b"state")
+        assert states.wait_for("evofleet/agents/arm1/state")
 
 
 # ------------------------------------------------------------------ routers and the CLI
@@ -327,8 +344,8 @@ def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path
     router_file.write_text(fleet.configs["router"].read_text()
                            .replace("tls/0.0.0.0:7447", endpoint))
     # The clients dial the router their files name.
-    client_files = {user: tmp_path / f"{user}.json5" for user in ("coordinator", "worker-1",
-                                                                  "monitor")}
+    client_files = {user: tmp_path / f"{user}.json5"
+                    for user in ("coordinator", "worker-1", "memo", "monitor")}
     for user, path in client_files.items():
         path.write_text(fleet.configs[user].read_text()
                         .replace("tls/127.0.0.1:7447", endpoint))
@@ -352,8 +369,12 @@ def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path
                             "--runs-dir", str(tmp_path / "runs"), "--json")
         start("worker", "worker", "--zenoh-config", str(client_files["worker-1"]),
               "--robot", "sim", "--run", RUN, "--id", "worker-1")
-        status = _status(client_files["monitor"], wait=coordinator)
-        assert status.run == RUN
+        memo = start("memo", "memo", "serve", "--db", str(tmp_path / "memo.sqlite"),
+                     "--zenoh-config", str(client_files["memo"]))
+        status = json.loads(_monitor(client_files["monitor"], coordinator, "status", "--json"))
+        assert status["run"] == RUN
+        stats = json.loads(_monitor(client_files["monitor"], memo, "memo", "stats", "--json"))
+        assert isinstance(stats, dict)
         coordinator.wait(60)
         output = (tmp_path / "coordinator.out").read_text()
         assert coordinator.returncode == 0, output
@@ -365,15 +386,17 @@ def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path
                 process.wait(10)
 
 
-def _status(monitor_file: Path, wait: subprocess.Popen[bytes]) -> Status:
-    """`evofleet status` as the monitor, retried until the coordinator answers."""
+def _monitor(monitor_file: Path, server: subprocess.Popen[bytes], *command: str) -> str:
+    """Output of an `evofleet` read command run as the monitor, retried until answered."""
     deadline = time.monotonic() + 30
     while True:
-        done = subprocess.run([sys.executable, "-m", "evofleet.cli", "status", "--json",
+        done = subprocess.run([sys.executable, "-m", "evofleet.cli", *command,
                                "--zenoh-config", str(monitor_file), "--timeout", "1"],
                               capture_output=True, text=True, timeout=30)
         if done.returncode == 0:
-            return Status(**json.loads(done.stdout.splitlines()[0]))
-        assert done.returncode == 1, done.stderr  # 1: nobody answered yet; 2: refused
-        assert wait.poll() is None and time.monotonic() < deadline, done.stderr
+            return done.stdout
+        # 1: nobody answered yet, the server is still starting (`evofleet status` exits 2 on
+        # a refused session; `memo stats` exits 1 on any failure, and times out here then)
+        assert done.returncode == 1, done.stderr
+        assert server.poll() is None and time.monotonic() < deadline, done.stderr
         time.sleep(0.2)
