@@ -34,10 +34,20 @@ def register_up(subparsers: Any) -> None:
 
 
 def _child(argv: list[str]) -> None:
-    """Entry point of every spawned child: the same command line as by hand."""
+    """Entry point of every spawned child: the same command line as by hand.
+
+    A crash is written to the child's own log as well, since its stderr may not be watched.
+    """
+    import logging
+
     from .cli import main
 
-    sys.exit(main(argv))
+    try:
+        code = main(argv)
+    except BaseException:
+        logging.getLogger("evofleet").exception("%s crashed", argv[0])
+        raise
+    sys.exit(code)
 
 
 class _Fleet:
@@ -58,6 +68,11 @@ class _Fleet:
         process.start()
         self.children[name] = process
         return process
+
+    def workers_failed(self) -> bool:
+        """No worker is left and at least one of them crashed."""
+        workers = [p for name, p in self.children.items() if name.startswith("worker")]
+        return not any(p.is_alive() for p in workers) and any(p.exitcode for p in workers)
 
     def stop(self, timeout: float = 5.0) -> None:
         """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL.
@@ -147,12 +162,21 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
             progress.show(Status.decode(sample.payload.to_bytes()))
 
         subscriber = session.declare_subscriber(Keys(args.prefix).progress(config.run), show)
+        workers_failed = False
         while coordinator.is_alive() and not interrupted.is_set():
             coordinator.join(0.1)
+            workers_failed = fleet.workers_failed()
+            if workers_failed:
+                coordinator.terminate()  # SIGTERM: the coordinator checkpoints and stops
+                coordinator.join(10)
         subscriber.undeclare()
     progress.close()
-    if interrupted.is_set() or coordinator.exitcode != 0:
-        if coordinator.exitcode not in (0, None):
+    if workers_failed:
+        print(f"\nevofleet up: every worker has exited and some failed; see "
+              f"{run_dir / 'logs'}; continue with `evofleet coordinator --resume {run_dir}`",
+              file=sys.stderr)
+    if interrupted.is_set() or workers_failed or coordinator.exitcode != 0:
+        if coordinator.exitcode not in (0, None, -15):
             print(f"evofleet up: the coordinator failed (exit {coordinator.exitcode}); see "
                   f"{run_dir / 'logs' / 'coordinator.log'}", file=sys.stderr)
         return None

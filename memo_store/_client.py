@@ -211,6 +211,11 @@ class MemoClient:
         except StoreUnavailableError:
             self._retry_at = time.monotonic() + self.retry_s
             return None
+        except MemoRequestError as exc:
+            if exc.code != "internal":
+                raise
+            log.warning("memo look-up failed, counting a miss: %s", exc.reason)
+            return None
         return found[0]
 
     def lookup(self, keys: Sequence[Sequence[int]]) -> list[Entry | None]:
@@ -317,7 +322,9 @@ class MemoClient:
         return total
 
     def _seal(self) -> None:
-        if self._unsent.is_zero():
+        # while a sealed report waits for its acknowledgement, later counts are merged into
+        # the next one instead of piling up one report per evaluation
+        if self._unsent.is_zero() or self._reports:
             return
         if self.journal is not None:
             self._seq = self.journal.add_report(self._unsent.to_wire())
@@ -334,11 +341,20 @@ class MemoClient:
             if self.journal is not None:
                 self.journal.ack_report(seq)
 
-    def flush(self) -> bool:
-        """Seal the counters and send everything pending; True when the store has it all."""
+    def flush(self, retry: bool = True) -> bool:
+        """Seal the counters and send everything pending; True when the store has it all.
+
+        With ``retry`` False a store that did not answer recently is not asked again before
+        ``retry_s`` has passed (what is pending stays in the journal).
+        """
         self._seal()
-        self._retry_at = 0.0
-        return self._contact() and not self._pending and not self._reports
+        if retry:
+            self._retry_at = 0.0
+        if not self._contact():
+            return False
+        self._seal()  # the counts merged while a report was pending
+        self._send_reports()
+        return not self._pending and not self._reports and self._unsent.is_zero()
 
     # lifetime -----------------------------------------------------------------------------
 
@@ -346,7 +362,7 @@ class MemoClient:
         """Flush what can be flushed (the journal keeps the rest), then let go."""
         try:
             self.flush()
-        except MemoError as exc:
+        except (MemoError, TransportError) as exc:
             log.warning("memo client closing with unsent data: %s", exc)
         with contextlib.suppress(zenoh.ZError):
             self._subscriber.undeclare()

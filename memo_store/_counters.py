@@ -57,9 +57,10 @@ class Counters:
     @classmethod
     def from_wire(cls, value: Any, where: str) -> Counters:
         f = Fields(value, where)
-        counts = {name: f.int(name, lo=0, hi=_BIG, default=0) for name in COUNTS}
-        times = {name: f.float(name, lo=0.0, hi=_LONG, default=0.0) for name in TIMES}
-        counters = cls(**counts, **times)
+        values: dict[str, Any] = {name: f.int(name, lo=0, hi=_BIG, default=0)
+                                  for name in COUNTS}
+        values.update({name: f.float(name, lo=0.0, hi=_LONG, default=0.0) for name in TIMES})
+        counters = cls(**values)
         if counters.hits + counters.misses != counters.lookups:
             raise SchemaError(f"{where}: hits + misses ({counters.hits} + {counters.misses}) "
                               f"must equal lookups ({counters.lookups})")

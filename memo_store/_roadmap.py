@@ -31,7 +31,6 @@ from ._errors import NoPathError
 __all__ = ["Roadmap", "segment_cells"]
 
 Config = tuple[int, ...]
-_EPS = 1e-9
 
 
 def segment_cells(a: Sequence[int], b: Sequence[int]) -> list[Config]:
@@ -44,21 +43,26 @@ def segment_cells(a: Sequence[int], b: Sequence[int]) -> list[Config]:
 
 
 @functools.lru_cache(maxsize=1 << 16)
+def _steps_of(delta: tuple[int, ...]) -> tuple[tuple[int, ...], ...]:
+    """The joints that change cell at each border the line from the origin to ``delta``
+    crosses, in order; several at once where it passes a corner or an edge."""
+    crossings: dict[float, list[int]] = {}
+    for joint, d in enumerate(delta):
+        for k in range(abs(d)):
+            # equal fractions divide to the same double, so coinciding borders share a key
+            crossings.setdefault((2 * k + 1) / (2 * abs(d)), []).append(joint)
+    return tuple(tuple(crossings[t]) for t in sorted(crossings))
+
+
+@functools.lru_cache(maxsize=1 << 16)
 def _pattern(delta: tuple[int, ...]) -> tuple[Config, ...]:
     """:func:`segment_cells` from the origin to ``delta`` (cells are translation invariant)."""
-    zero = tuple(0 for _ in delta)
-    # parameters where a coordinate crosses a cell border (a half-integer)
-    crossings = sorted({(k + 0.5) / d for d in delta if d
-                        for k in (range(d) if d > 0 else range(d, 0))})
-    cells: dict[Config, None] = {zero: None}
-    previous = 0.0
-    for t in [*crossings, 1.0]:
-        # between two consecutive crossings the line stays inside one cell
-        if t - previous > _EPS:
-            middle = (previous + t) / 2.0
-            cells[tuple(math.floor(middle * d + 0.5) for d in delta)] = None
-        previous = t
-    cells[delta] = None
+    cell = [0] * len(delta)
+    cells = [tuple(cell)]
+    for joints in _steps_of(delta):
+        for joint in joints:
+            cell[joint] += 1 if delta[joint] > 0 else -1
+        cells.append(tuple(cell))
     return tuple(cells)
 
 
@@ -74,6 +78,7 @@ class Roadmap:
         self._steps = [(self._flat_delta(d), self._between(d)) for d in offsets]
         self._flat_patterns: dict[Config, tuple[int, ...]] = {}
         self._grid = b""
+        self._coords = [tuple(int(v) - 1 for v in c) for c in np.ndindex(*padded)]
 
     # indices in the padded copy (a border of unknown cells around the grid) ---------------
 
@@ -84,11 +89,7 @@ class Roadmap:
         return sum(d * s for d, s in zip(delta, self._strides, strict=True))
 
     def _config(self, flat: int) -> Config:
-        out = []
-        for stride in self._strides:
-            value, flat = divmod(flat, stride)
-            out.append(value - 1)
-        return tuple(out)
+        return self._coords[flat]
 
     def _between(self, delta: tuple[int, ...]) -> tuple[int, ...]:
         """Flat offsets of the cells a step passes besides its two ends (none for unit steps;
@@ -133,45 +134,56 @@ class Roadmap:
         return all(grid[a + o] for o in self._offsets(a, b))
 
     def _offsets(self, a: int, b: int) -> tuple[int, ...]:
-        ca, cb = self._config(a), self._config(b)
-        delta = tuple(y - x for x, y in zip(ca, cb, strict=True))
+        coords = self._coords
+        delta = tuple(y - x for x, y in zip(coords[a], coords[b], strict=True))
         flat = self._flat_patterns.get(delta)
         if flat is None:
-            flat = tuple(self._flat_delta(c) for c in _pattern(delta) if any(c))
-            self._flat_patterns[delta] = flat
+            offsets, here = [], 0
+            for joints in _steps_of(delta):
+                for joint in joints:
+                    here += self._strides[joint] if delta[joint] > 0 else -self._strides[joint]
+                offsets.append(here)
+            flat = self._flat_patterns[delta] = tuple(offsets)
         return flat
 
     def _search(self, s: int, g: int) -> list[int]:
-        """Theta*: A* over known-free cells where a configuration may take its discoverer's
-        parent as its own when that parent sees it; the chain of waypoints s .. g."""
-        grid, goal = self._grid, self._config(g)
+        """Lazy Theta*: A* over known-free cells in which a configuration takes its
+        discoverer's parent as its own, checked for a usable segment only when it is expanded
+        (else it takes its best expanded neighbour); the chain of waypoints s .. g."""
+        goal, where = self._config(g), self._coords.__getitem__
         cost = {s: 0.0}
         parent = {s: s}
         done: set[int] = set()
-        frontier = [(self._distance(self._config(s), goal), s)]
+        frontier = [(self._distance(where(s), goal), s)]
         while frontier:
             _, here = heapq.heappop(frontier)
-            if here == g:
-                return _unwind(parent, g)
             if here in done:
                 continue
-            done.add(here)
             up = parent[here]
-            for delta, between in self._steps:
-                there = here + delta
-                if (there in done or not grid[there]
-                        or not all(grid[here + c] for c in between)):
+            if up != here and not self._sees(up, here):
+                up, cost[here] = min(((n, cost[n] + self._distance(where(n), where(here)))
+                                      for n in self._neighbours(here) if n in done),
+                                     key=lambda pair: pair[1])
+                parent[here] = up
+            done.add(here)
+            if here == g:
+                return _unwind(parent, g)
+            base, origin = cost[up], where(up)
+            for there in self._neighbours(here):
+                if there in done:
                     continue
-                where = self._config(there)
-                via, base = (up, cost[up]) if up != here and self._sees(up, there) else (
-                    here, cost[here])
-                total = base + self._distance(self._config(via), where)
+                total = base + self._distance(origin, where(there))
                 if total < cost.get(there, math.inf):
                     cost[there] = total
-                    parent[there] = via
-                    heapq.heappush(frontier, (total + self._distance(where, goal), there))
+                    parent[there] = up
+                    heapq.heappush(frontier, (total + self._distance(where(there), goal), there))
         raise NoPathError(f"no chain of known-free configurations joins "
                           f"{list(self._config(s))} to {list(self._config(g))}")
+
+    def _neighbours(self, here: int) -> list[int]:
+        grid = self._grid
+        return [here + delta for delta, between in self._steps
+                if grid[here + delta] and all(grid[here + c] for c in between)]
 
     @staticmethod
     def _distance(a: Config, b: Config) -> float:

@@ -193,7 +193,7 @@ class MemoService:
         return ReportAck(client=message.client, seq=message.seq, duplicate=duplicate).encode()
 
     def _stats(self, _: str, payload: bytes) -> bytes:
-        message = StatsRequest.decode(payload)
+        message = StatsRequest.decode(payload) if payload else StatsRequest()
         return StatsReply(body=stats_body(self.storage.totals(message.space))).encode()
 
 

@@ -300,6 +300,6 @@ def _entry(spec: SpaceSpec, row: tuple[Any, ...]) -> Entry:
 
 
 def _counters(row: tuple[Any, ...]) -> Counters:
-    values = dict(zip(_COUNTER_COLUMNS, row, strict=True))
-    return Counters(**{name: int(v) if name in COUNTS else float(v)
-                       for name, v in values.items()})
+    values: dict[str, Any] = {name: int(v) if name in COUNTS else float(v)
+                              for name, v in zip(_COUNTER_COLUMNS, row, strict=True)}
+    return Counters(**values)

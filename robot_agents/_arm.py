@@ -127,10 +127,7 @@ class ArmGeometry:
             if not (0.0 <= x < w and 0.0 <= y < h):
                 return True
         segment_hits = self.segment_hits
-        for i in range(len(marks) - 1):
-            if segment_hits(marks[i], marks[i + 1]):
-                return True
-        return False
+        return any(segment_hits(marks[i], marks[i + 1]) for i in range(len(marks) - 1))
 
     def sees(self, effector: tuple[float, float]) -> bool:
         """Line of sight from the end effector to the target centre."""

@@ -172,7 +172,22 @@ def find_board(frame: np.ndarray, pattern: tuple[int, int] = BOARD_PATTERN) -> n
     if not found:
         return None
     refined = cv2.cornerSubPix(grey, corners.astype(np.float32), (4, 4), (-1, -1), _SUBPIX)
-    return np.asarray(refined, dtype=np.float64).reshape(-1, 2)
+    points = np.asarray(refined, dtype=np.float64).reshape(-1, 2)
+    return points if _regular(points, pattern) else None
+
+
+def _regular(corners: np.ndarray, pattern: tuple[int, int]) -> bool:
+    """True when the corners form a smooth grid in row order.
+
+    The detector now and then strings a few corners of one row in the wrong order; a lens bends
+    the grid only gently, so any second difference along a row or a column larger than a
+    quarter of the square's size marks such a view."""
+    cols, rows = pattern
+    grid = corners.reshape(rows, cols, 2)
+    along_rows = np.linalg.norm(grid[:, 2:] - 2 * grid[:, 1:-1] + grid[:, :-2], axis=2)
+    along_cols = np.linalg.norm(grid[2:] - 2 * grid[1:-1] + grid[:-2], axis=2)
+    square = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))
+    return max(float(along_rows.max()), float(along_cols.max())) < 0.25 * square
 
 
 def _object_points(pattern: tuple[int, int]) -> np.ndarray:
@@ -210,8 +225,9 @@ def calibrate_camera(frames: Iterable[np.ndarray], pattern: tuple[int, int] = BO
     if not math.isfinite(rms):
         raise CalibrationError("calibration did not converge: show the board at more poses")
     coefficients = np.asarray(coefficients, dtype=np.float64).ravel()[:5]
-    return CameraCalibration(width, height, tuple(tuple(float(v) for v in row) for row in matrix),
-                             tuple(float(v) for v in coefficients), float(rms), len(views))
+    rows = tuple((float(r[0]), float(r[1]), float(r[2])) for r in matrix)
+    return CameraCalibration(width, height, rows, tuple(float(v) for v in coefficients),
+                             float(rms), len(views))
 
 
 def _repeats(corners: np.ndarray, views: list[np.ndarray]) -> bool:

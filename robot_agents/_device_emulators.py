@@ -5,8 +5,9 @@ an SSC-32 (:class:`SSC32Protocol`) or a Pololu Maestro (:class:`MaestroProtocol`
 pulses it outputs drive an :class:`EmulatedRig`, whose camera is served as MJPEG on 127.0.0.1:
 
 * ``/camera.mjpg`` the arm (``/camera.jpg`` one frame);
-* ``/calibration.mjpg`` the chessboard through the same lens, a new pose in every frame, for
-  the camera calibration (a camera would be shown a printed board instead);
+* ``/calibration.mjpg`` the chessboard through the same lens, a new pose every
+  ``CALIBRATION_HOLD`` frames, cycling, for the camera calibration (a real camera would be shown
+  a printed board instead);
 * ``/truth.json`` the emulator's ground truth (true joint positions and mark positions), which
   no real rig has; for measuring the vision.
 
@@ -56,6 +57,8 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MIN_US, MAX_US = 500.0, 2500.0
+CALIBRATION_HOLD = 2
+"""Frames the calibration stream shows each chessboard pose for."""
 
 
 class DeviceProtocol(ABC):
@@ -359,7 +362,7 @@ class DeviceEmulator:
     def _calibration_frame(self) -> np.ndarray:
         with self._shown_lock:
             index, self._shown = self._shown, self._shown + 1
-        return self.rig.calibration_frame(index)
+        return self.rig.calibration_frame(index // CALIBRATION_HOLD)
 
     def _truth(self) -> tuple[str, bytes]:
         truth = self.rig.truth()

@@ -73,7 +73,11 @@ _SHIFT = 4  # fractional bits of cv2 drawing coordinates
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """Magnitudes of the real-world difficulties at noise level 1 (the seed's rig, roughly)."""
+    """Magnitudes of the real-world difficulties at noise level 1.
+
+    The seed names these difficulties but gives no numbers; at level 1 each one moves the
+    measured marks by a few pixels, as the seed's photographs suggest, without defeating the
+    vision."""
 
     servo_offset_deg: float = 1.5
     """Standard deviation of each joint's fixed zero error, degrees."""
@@ -327,7 +331,8 @@ class EmulatedRig:
     def frame(self) -> np.ndarray:
         """One camera frame of the arm now (BGR, uint8)."""
         with self._lock:
-            marks = np.array(self.geometry.points(self.joint_positions()))  # type: ignore[arg-type]
+            true_marks = self.geometry.points(self.joint_positions())  # type: ignore[arg-type]
+            marks: np.ndarray = np.array(true_marks)
             marks += self._frame_rng.normal(0.0, self.noise.centroid_noise_px, marks.shape)
             image = self._renderer.render_arm(marks)
             return self._expose(image)

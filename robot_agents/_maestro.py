@@ -109,10 +109,12 @@ def to_pololu(command: bytes, device: int) -> bytes:
 
 
 def speed_for(delta_us: float, seconds: float) -> int:
-    """Maestro speed (0.25 us / 10 ms) that covers ``delta_us`` in ``seconds``; at least 1."""
+    """Maestro speed (0.25 us / 10 ms) that covers ``delta_us`` in ``seconds`` or a little more;
+    rounded down so that the move is never faster than asked (a rate limit holds), at least 1
+    (0 would mean no limit)."""
     if seconds <= 0:
         return 0
-    return max(1, math.ceil(abs(delta_us) * 4.0 / (seconds * 100.0)))
+    return max(1, math.floor(abs(delta_us) * 4.0 / (seconds * 100.0) + 1e-9))
 
 
 class Maestro(SerialServoDriver):
@@ -128,8 +130,7 @@ class Maestro(SerialServoDriver):
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
                          write_timeout_s=write_timeout_s, dry=dry)
         self.device = device
-        self._dry_quarters = [round(j.pulses_us[len(j.pulses_us) // 2] * 4)
-                              for j in self.servo_map.joints]
+        self._dry_quarters = [0] * len(self.servo_map.joints)  # no pulses yet
 
     def _frame(self, command: bytes) -> bytes:
         return command if self.device is None else to_pololu(command, self.device)

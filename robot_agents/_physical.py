@@ -291,9 +291,10 @@ class PhysicalArm(ArmRobot):
         self.clock.sleep(self.settings.settle_s)
 
     def _wait_motion(self, seconds: float) -> None:
+        # Polled from the start, so that a controller lost mid-move is noticed at once.
         clock = self.clock
         deadline = clock.now() + seconds + self.settings.motion_timeout_s
-        clock.sleep(max(0.0, seconds - self.settings.poll_s))
+        clock.sleep(min(seconds, self.settings.poll_s))
         while self.driver.moving():
             if clock.now() > deadline:
                 raise RobotIOError(f"{self.driver.name} still reports motion "
@@ -302,13 +303,11 @@ class PhysicalArm(ArmRobot):
             clock.sleep(self.settings.poll_s)
 
     def _lost_message(self, config: Config, exc: RobotIOError) -> str:
-        port = getattr(self.driver, "port_name", "")
-        where = f"{self.driver.name} on {port}" if port else self.driver.name
         stop = self.driver.last_stop_error
         stopped = ("the servos were told to stop" if stop is None
-                   else f"stopping the servos was attempted and failed ({stop})")
-        return (f"{where} failed during the move to {config}: {exc}. {stopped}. Reconnect the "
-                "controller, check its power, then call reset()")
+                   else f"stopping the servos was attempted and failed ({stop.__cause__ or stop})")
+        return (f"the move to {config} failed: {exc}; {stopped}. Reconnect the controller, "
+                "check its power, then call reset()")
 
     def _observe(self, config: Config) -> ArmObservation:
         reading = self._retry(lambda frame: self.vision.read(frame, config), "find the arm")

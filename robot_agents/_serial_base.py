@@ -72,13 +72,18 @@ class ServoDriver(ABC):
         """Start a group move to ``config`` lasting at least ``seconds`` and at most as fast as
         the rate limits allow; returns the duration used, s."""
         pulses = self.servo_map.pulses(config)
-        start = self._commanded
+        start = self._commanded if self._commanded is not None else self._read_start()
         fastest = (self.servo_map.seconds_between(start, pulses) if start is not None
                    else self.servo_map.worst_case_seconds())
         duration = max(float(seconds), fastest)
         self._send_targets(pulses, duration, start)
         self._commanded = pulses
         return duration
+
+    def _read_start(self) -> tuple[float, ...] | None:
+        """Where the controller's outputs are, when it drives every joint (else unknown)."""
+        pulses = self.read_pulses()
+        return pulses if all(p > 0 for p in pulses) else None
 
     def stop(self) -> None:
         """Freeze every joint where it is; never raises (a failure is kept in
@@ -166,6 +171,19 @@ class StopGuard:
         self.remove()
 
 
+def port_errors() -> tuple[type[BaseException], ...]:
+    """What pyserial lets escape when a port fails (termios errors pass through on POSIX)."""
+    import serial
+
+    errors: list[type[BaseException]] = [serial.SerialException, OSError]
+    try:
+        import termios
+    except ImportError:  # not POSIX
+        return tuple(errors)
+    errors.append(termios.error)
+    return tuple(errors)
+
+
 class SerialServoDriver(ServoDriver):
     """A controller on a serial port (pyserial), or in dry mode without one."""
 
@@ -191,14 +209,19 @@ class SerialServoDriver(ServoDriver):
               write_timeout_s: float) -> Any:
         import serial  # lazy: dry mode and the emulators need no pyserial
 
+        failures: tuple[type[BaseException], ...] = (*port_errors(), ValueError)
         try:
             link = serial.serial_for_url(port, baudrate=baudrate, timeout=read_timeout_s,
                                          write_timeout=write_timeout_s)
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except failures as exc:
             raise RobotIOError(f"{self.name}: cannot open serial port {port!r}: {exc}. Check "
                                "the device path, that it is plugged in, and that you may "
                                "access it (group dialout)") from exc
-        link.reset_input_buffer()
+        try:
+            link.reset_input_buffer()
+        except port_errors() as exc:
+            link.close()
+            raise RobotIOError(f"{self.name}: serial port {port!r} fails at once: {exc}") from exc
         return link
 
     def _write(self, data: bytes) -> None:
@@ -207,21 +230,17 @@ class SerialServoDriver(ServoDriver):
         if self.dry:
             log.info("%s dry: %r", self.name, data)
             return
-        import serial
-
         try:
             self._serial.write(data)
             self._serial.flush()
-        except (serial.SerialException, OSError) as exc:
+        except port_errors() as exc:
             raise RobotIOError(f"{self.name} on {self.port_name}: write failed ({exc}); the "
                                "controller may be unplugged or unpowered") from exc
 
     def _read(self, count: int, what: str) -> bytes:
-        import serial
-
         try:
             data: bytes = self._serial.read(count)
-        except (serial.SerialException, OSError) as exc:
+        except port_errors() as exc:
             raise RobotIOError(f"{self.name} on {self.port_name}: read failed ({exc}); the "
                                "controller may be unplugged or unpowered") from exc
         if len(data) != count:
@@ -233,12 +252,10 @@ class SerialServoDriver(ServoDriver):
 
     def _query(self, command: bytes, count: int, what: str) -> bytes:
         """Write ``command`` and read exactly ``count`` answer bytes (stale input dropped)."""
-        import serial
-
         self._require_open()
         try:
             self._serial.reset_input_buffer()
-        except (serial.SerialException, OSError) as exc:
+        except port_errors() as exc:
             raise RobotIOError(f"{self.name} on {self.port_name}: port failed ({exc}); the "
                                "controller may be unplugged or unpowered") from exc
         self._write(command)
@@ -253,6 +270,6 @@ class SerialServoDriver(ServoDriver):
         if self._serial is not None:
             try:
                 self._serial.close()
-            except OSError as exc:
+            except port_errors() as exc:
                 log.debug("%s: closing %s: %s", self.name, self.port_name, exc)
             self._serial = None

@@ -63,7 +63,8 @@ class JointServo:
                max_rate_us_per_s: float = 2000.0) -> JointServo:
         """The nominal table: ``center_us`` at position 30, ``us_per_position`` per step."""
         sign = -1.0 if reverse else 1.0
-        table = tuple(center_us + sign * us_per_position * (p - _CENTER_POSITION)
+        # Rounded to a picosecond so that 30 steps of 100/3 us land exactly on 500 us.
+        table = tuple(round(center_us + sign * us_per_position * (p - _CENTER_POSITION), 6)
                       for p in range(POSITIONS_PER_JOINT))
         return cls(channel, table, min_us, max_us, max_rate_us_per_s)
 

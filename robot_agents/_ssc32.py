@@ -65,7 +65,7 @@ class SSC32(SerialServoDriver):
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
                          write_timeout_s=write_timeout_s, dry=dry)
         self.stop_command = stop_command
-        self._dry_pulses = tuple(j.pulses_us[len(j.pulses_us) // 2] for j in self.servo_map.joints)
+        self._dry_pulses: tuple[float, ...] = (0.0,) * len(self.servo_map.joints)  # no pulses yet
 
     def _send_targets(self, pulses: Sequence[float], seconds: float,
                       start: Sequence[float] | None) -> None:

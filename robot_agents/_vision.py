@@ -207,7 +207,7 @@ class ArmVision:
         ideal = self.calibration.undistort_image(ratio)
         dark = (ideal < self.config.dark_ratio).astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
-        large = np.zeros_like(dark)
+        large: np.ndarray = np.zeros_like(dark)
         for i in range(1, n):
             if stats[i, cv2.CC_STAT_AREA] >= self.config.min_obstacle_area_px:
                 large[labels == i] = 1
@@ -280,13 +280,14 @@ class ArmVision:
         return blobs
 
     def _find_base(self, blobs: list[_Blob], prior: Point) -> Point:
-        ideal = self._undistort([b.centre for b in blobs]) if blobs else np.zeros((0, 2))
-        gaps = np.hypot(ideal[:, 0] - prior[0], ideal[:, 1] - prior[1]) if blobs else []
-        if not blobs or float(np.min(gaps)) > self.config.base_tolerance_px:
-            raise VisionError(f"no shoulder mark within {self.config.base_tolerance_px} px of "
-                              f"the base {prior}: is the arm in view and lit?")
-        best = int(np.argmin(gaps))
-        return float(ideal[best, 0]), float(ideal[best, 1])
+        if blobs:
+            ideal = self._undistort([b.centre for b in blobs])
+            gaps = np.hypot(ideal[:, 0] - prior[0], ideal[:, 1] - prior[1])
+            best = int(np.argmin(gaps))
+            if gaps[best] <= self.config.base_tolerance_px:
+                return float(ideal[best, 0]), float(ideal[best, 1])
+        raise VisionError(f"no shoulder mark within {self.config.base_tolerance_px} px of the "
+                          f"base {prior}: is the arm in view and lit?")
 
     def _assign(self, blobs: list[_Blob], config: Config,
                 ) -> tuple[tuple[Point, ...], tuple[Point, ...], bool]:
@@ -297,9 +298,9 @@ class ArmVision:
         base = np.array(self.scene.base)
         gaps = np.hypot(*(ideal - base).T) if blobs else np.zeros(0)
         if not blobs or float(gaps.min()) > self.config.base_tolerance_px:
+            where = tuple(round(float(v), 1) for v in base)
             raise VisionError(f"found {len(blobs)} mark-like blobs but none at the shoulder "
-                              f"{tuple(round(v, 1) for v in base)}: the arm is hidden or the "
-                              "light changed")
+                              f"{where}: the arm is hidden or the light changed")
         chain = [int(np.argmin(gaps))]
         points = [ideal[chain[0]]]
         raw = [blobs[chain[0]].centre]
@@ -311,7 +312,7 @@ class ArmVision:
             if pick is None:
                 if self._inside_image(expected):
                     raise VisionError(f"mark {link + 1} of 4 not found near "
-                                      f"{tuple(round(v, 1) for v in expected)} (found "
+                                      f"{tuple(round(float(v), 1) for v in expected)} (found "
                                       f"{len(blobs)} mark-like blobs): grab another frame")
                 off_image = True
                 points.append(expected)

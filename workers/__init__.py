@@ -1,6 +1,8 @@
 """Workers: the job loop and the program interpreters."""
 
 from ._backends import Backend, SimBackend
+from ._clock import RobotClock
+from ._memo_source import EvaluationMemo, MemoSource, memo_space_for
 from ._reaching import (
     ON_TARGET_PX,
     SUCCESS_PX,
@@ -20,8 +22,11 @@ __all__ = [
     "ArmBody",
     "Backend",
     "Evaluation",
+    "EvaluationMemo",
     "GeometrySource",
+    "MemoSource",
     "MotionSource",
+    "RobotClock",
     "SimBackend",
     "Worker",
     "WorkerConfig",
@@ -29,4 +34,5 @@ __all__ = [
     "default_worker_id",
     "evaluate",
     "fitness_of",
+    "memo_space_for",
 ]

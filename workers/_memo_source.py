@@ -14,11 +14,13 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from memo_store import Counters, Entry, MemoClient, MemoError, NoPathError, Roadmap, SpaceSpec
 from memo_store import space_name as _space_name
 from robot_agents import ArmObservation, ArmRobot, Config, RobotStateError
+from schemas import TransportError
 
 from ._clock import RobotClock
 
@@ -76,7 +78,7 @@ class MemoSource:
     """A motion source that asks the memo first and moves ``robot`` only on a miss."""
 
     def __init__(self, robot: ArmRobot, client: MemoClient, clock: RobotClock | None = None,
-                 *, record_sync: bool = True, max_replans: int = 3,
+                 *, record_sync: bool = True, max_replans: int = 3, report_every: int = 1,
                  history: int = 100_000) -> None:
         self.robot = robot
         self.client = client
@@ -84,12 +86,16 @@ class MemoSource:
         self.record_sync = record_sync
         """Also send the observations of sync moves to the memo (more samples per key)."""
         self.max_replans = max_replans
+        """Plans tried again when the robot did not arrive where a sync move should take it."""
+        self.report_every = report_every
+        """Report the counts to the store after this many evaluations (and on flush)."""
         self.info = robot.describe()
         if self.info.physical != client.spec.physical:
-            raise MemoError(f"robot {self.info.robot_id} is "
-                            f"{'physical' if self.info.physical else 'simulated'} but the "
-                            f"memo space {client.spec.name!r} is not; open its own space "
-                            "(memo_space_for(robot))")
+            kinds = ("simulated", "physical")
+            raise MemoError(f"robot {self.info.robot_id} is {kinds[self.info.physical]} but "
+                            f"the memo space {client.spec.name!r} holds "
+                            f"{kinds[client.spec.physical]} observations; give the robot the "
+                            "client of its own space, memo_space_for(robot)")
         self.totals = Counters()
         """Everything counted so far by this source."""
         self.history: list[EvaluationMemo] = []
@@ -98,19 +104,20 @@ class MemoSource:
         self._roadmap: Roadmap | None = None
         self._extra_compute = 0.0
         self._tally: _Tally | None = None
+        self._finished = 0
 
     # the MotionSource protocol ------------------------------------------------------------
 
     def begin(self, start: Config) -> ArmObservation:
         self.end_evaluation()
         self._tally = _Tally(waited_at_start=self.clock.waited_s)
-        return self._request(None, tuple(start))  # type: ignore[arg-type]
+        return self._request(None, _config(start))
 
     def move(self, current: Config, target: Config) -> ArmObservation:
         if self._tally is None:
             raise RobotStateError("MemoSource.move before begin(): start each evaluation "
                                   "with begin(start)")
-        return self._request(tuple(current), tuple(target))  # type: ignore[arg-type]
+        return self._request(_config(current), _config(target))
 
     # evaluations and counters ---------------------------------------------------------------
 
@@ -138,6 +145,9 @@ class MemoSource:
         self.client.count(delta)
         self.history.append(summary)
         del self.history[:-self._history_limit]
+        self._finished += 1
+        if self._finished % self.report_every == 0:
+            self.client.flush(retry=False)
         return summary
 
     def add_compute_time(self, seconds: float) -> None:
@@ -197,13 +207,13 @@ class MemoSource:
         """A known-free configuration one joint step from ``goal``, nearest the robot."""
         roadmap = self._map()
         here = self._position()
-        candidates = []
+        candidates: list[Config] = []
         for joint in range(len(goal)):
             for step in (-1, 1):
                 near = list(goal)
                 near[joint] += step
                 if roadmap.is_free(near):
-                    candidates.append(tuple(near))
+                    candidates.append((near[0], near[1], near[2]))
         if not candidates:
             raise NoPathError(f"the memo knows no free configuration next to {list(goal)}; "
                               "reset the robot there by hand")
@@ -216,7 +226,7 @@ class MemoSource:
 
     def _position(self) -> Config | None:
         try:
-            return tuple(self.robot.config)  # type: ignore[return-value]
+            return _config(self.robot.config)
         except RobotStateError:
             return None
 
@@ -246,7 +256,8 @@ class MemoSource:
                 self._refresh()
                 refreshed = True
                 continue
-            for waypoint in path:
+            for w in path:
+                waypoint = (w[0], w[1], w[2])
                 obs = self._sync(self.robot.move_to(waypoint))
                 if obs.hit or self._position() != waypoint:
                     break  # the robot did not get there: plan again from where it is
@@ -285,8 +296,12 @@ class MemoSource:
     def close(self) -> None:
         """Flush what can be flushed; the client (and its journal) stays the caller's."""
         # on failure the client's journal keeps the observations for the next start
-        with contextlib.suppress(MemoError):
+        with contextlib.suppress(MemoError, TransportError):
             self.flush()
+
+
+def _config(values: Sequence[int]) -> Config:
+    return (int(values[0]), int(values[1]), int(values[2]))
 
 
 def _as_observation(entry: Entry) -> ArmObservation:

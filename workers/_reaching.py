@@ -16,6 +16,7 @@ in a cycle until the budget ends, so the remaining whole cycles are counted with
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -61,12 +62,27 @@ class GeometrySource:
     def __init__(self, geometry: ArmGeometry) -> None:
         self.geometry = geometry
         self.observe = geometry.observe
+        self._runner: tuple[Callable[..., Evaluation], Callable[..., ArmObservation]] | None
+        self._runner = None
+        self._in_use = threading.Lock()
 
     def begin(self, start: Config) -> ArmObservation:
         return self.observe(start)
 
     def move(self, current: Config, target: Config) -> ArmObservation:
         return self.observe(target)
+
+    def _evaluate(self, program: Program, start: Config, budget: int,
+                  trace: list[Config] | None) -> Evaluation:
+        """The fast path of :func:`evaluate`, its terminals made once and reused."""
+        if not self._in_use.acquire(blocking=False):  # another thread is evaluating here
+            return _geometry_runner(self.observe)(program, start, budget, trace)
+        try:
+            if self._runner is None or self._runner[1] is not self.observe:
+                self._runner = (_geometry_runner(self.observe), self.observe)
+            return self._runner[0](program, start, budget, trace)
+        finally:
+            self._in_use.release()
 
 
 class _Finished(Exception):
@@ -103,7 +119,7 @@ class ArmBody:
         position = current[joint] + delta
         obs = None
         if 0 <= position < POSITIONS_PER_JOINT:
-            target = current[:joint] + (position,) + current[joint + 1:]
+            target = (*current[:joint], position, *current[joint + 1:])
             obs = self.source.move(current, target)  # type: ignore[arg-type]
         hit = obs is not None and obs.hit
         if delta > 0:
@@ -194,8 +210,7 @@ def evaluate(program: Program, source: MotionSource, start: Config, budget: int,
              trace: list[Config] | None = None) -> Evaluation:
     """Run ``program`` from ``start`` for at most ``budget`` motor commands."""
     if _is_plain_geometry(source):
-        return _evaluate_on_geometry(program, source.observe,  # type: ignore[attr-defined]
-                                     start, budget, trace)
+        return source._evaluate(program, start, budget, trace)  # type: ignore[attr-defined]
     body = ArmBody(source, start, budget)
     root = compile_program(program, body.terminals())
     try:
@@ -223,20 +238,22 @@ def _is_plain_geometry(source: MotionSource) -> bool:
             and kind.move is GeometrySource.move)
 
 
-def _evaluate_on_geometry(program: Program, observe: Callable[[Config], ArmObservation],
-                          start: Config, budget: int, trace: list[Config] | None
-                          ) -> Evaluation:
+def _geometry_runner(observe: Callable[[Config], ArmObservation]
+                     ) -> Callable[[Program, Config, int, list[Config] | None], Evaluation]:
     """:func:`evaluate` on the ideal simulator: the same outcome, computed faster.
 
-    The state is kept in this frame's closure variables, which the terminals read and write
-    without attribute look-ups; ``config`` is one list changed in place.
+    The state of the arm lives in this frame's closure variables, which the terminals read and
+    write without attribute look-ups (``config`` is one list changed in place); the terminals
+    are made once and every evaluation resets the state. Unless a trace is wanted, a pass that
+    starts in the state of a recent pass (nearly every cycle a random program falls into is
+    only a pass or two long) ends the simulation of whole cycles: they are counted, not run.
     """
-    obs = observe(start)
-    config = list(start)
-    distance = obs.distance
-    steps = 0
+    obs: ArmObservation
+    config: list[int] = []
+    distance = 0.0
+    steps = budget = 0
     closer = farther = hit_plus = hit_minus = False
-    record = trace.append if trace is not None else None
+    record: Callable[[Config], None] | None = None
 
     def motor_for(joint: int, delta: int) -> Node:
         edge = POSITIONS_PER_JOINT - 1 if delta > 0 else 0  # no move past this position
@@ -257,8 +274,9 @@ def _evaluate_on_geometry(program: Program, observe: Callable[[Config], ArmObser
                         hit_plus = False
                     else:
                         hit_minus = False
-                    closer, farther = seen.distance < distance, seen.distance > distance
-                    distance, obs = seen.distance, seen
+                    now = seen.distance
+                    closer, farther = now < distance, now > distance
+                    distance, obs = now, seen
                     if record is not None:
                         record(seen.config)
                     return True
@@ -279,35 +297,44 @@ def _evaluate_on_geometry(program: Program, observe: Callable[[Config], ArmObser
         "HitPT": lambda: hit_plus, "HitNT": lambda: hit_minus,
         "OnTarget": lambda: distance < ON_TARGET_PX, "See": lambda: obs.see,
     }
-    root = compile_program(program, terminals)
 
-    def skip_cycles(first_steps: int, first_traced: int) -> None:
-        """Count the whole repeats of the cycle that began at ``first_steps``."""
-        nonlocal steps
-        period = steps - first_steps  # > 0: every pass of the cycle made a motor command
-        repeats = (budget - steps) // period
-        steps += repeats * period
-        if trace is not None:
-            trace.extend(trace[first_traced:] * repeats)
+    def run(program: Program, start: Config, budget_: int,
+            trace: list[Config] | None) -> Evaluation:
+        nonlocal obs, config, distance, steps, budget, closer, farther, hit_plus, hit_minus
+        nonlocal record
+        root = compile_program(program, terminals)
+        obs = observe(start)
+        config[:] = start
+        distance, steps, budget = obs.distance, 0, budget_
+        closer = farther = hit_plus = hit_minus = False
+        record = trace.append if trace is not None else None
+        # The pass-start states (configuration and the four flags: all that a later pass
+        # depends on) of the last three checks and the steps taken before each, the most
+        # recent first. Every second pass is checked: half the cost, and a cycle is still
+        # found at most two passes late (periods of 1, 2, 3, 4 and 6 passes).
+        s1 = s2 = s3 = None
+        t1 = t2 = t3 = 0
+        watch = trace is None
+        check = False
+        try:
+            while distance > SUCCESS_PX:
+                check = not check
+                if watch and check:
+                    state = (config[0], config[1], config[2], closer, farther, hit_plus,
+                             hit_minus)
+                    period = (steps - t1 if state == s1 else steps - t2 if state == s2
+                              else steps - t3 if state == s3 else 0)
+                    if period:  # > 0: each pass of a cycle makes a motor command
+                        steps += (budget - steps) // period * period
+                        watch = False
+                    else:
+                        s3, t3, s2, t2, s1, t1 = s2, t2, s1, t1, state, steps
+                before = steps
+                root()
+                if steps == before:
+                    break
+        except _Finished:
+            pass
+        return _outcome(distance, steps, config)
 
-    visited: dict[int, tuple[int, int]] | None = {}
-    try:
-        while distance > SUCCESS_PX:
-            if visited is not None:
-                # The pass-start state as one number: configuration and the four flags.
-                key = (((config[0] * POSITIONS_PER_JOINT + config[1]) * POSITIONS_PER_JOINT
-                        + config[2]) << 4 | closer << 3 | farther << 2 | hit_plus << 1
-                       | hit_minus)
-                first = visited.get(key)
-                if first is None:
-                    visited[key] = (steps, len(trace) if trace is not None else 0)
-                else:
-                    skip_cycles(*first)
-                    visited = None
-            before = steps
-            root()
-            if steps == before:
-                break
-    except _Finished:
-        pass
-    return _outcome(distance, steps, config)
+    return run

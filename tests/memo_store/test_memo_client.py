@@ -121,9 +121,9 @@ def test_acknowledged_work_leaves_an_empty_journal(store: InProcessStore, sessio
 def test_one_journal_serves_one_client(store: InProcessStore, session: Any,
                                        tmp_path: Path) -> None:
     journal = tmp_path / "w.journal"
-    with MemoClient(session, SPACE, journal=journal):
-        with pytest.raises(JournalError, match="in use"):
-            MemoClient(session, SPACE, journal=journal)
+    with MemoClient(session, SPACE, journal=journal), \
+            pytest.raises(JournalError, match="in use"):
+        MemoClient(session, SPACE, journal=journal)
     other = type(SPACE)(name="other.space")
     with pytest.raises(JournalError, match="journal of space"):
         MemoClient(session, other, journal=journal)
@@ -154,3 +154,24 @@ def test_observations_of_the_other_kind_are_refused_locally(store: InProcessStor
         with pytest.raises(MemoError, match="simulated"):
             client.record(physical)
         assert client.pending == 0 and client.peek((1, 1, 1)) is None
+
+
+def test_counts_made_while_the_store_is_away_are_reported_once(router: str,
+                                                              tmp_path: Path) -> None:
+    one = Counters(lookups=3, hits=2, misses=1, physical_moves=1, virtual_moves=2,
+                   robot_time_s=1.0, estimated_time_without_memo_s=3.0)
+    with open_session("client", connect=[router]) as session:
+        client = MemoClient(session, SPACE, journal=tmp_path / "w.journal", retry_s=0.0)
+        for _ in range(3):
+            client.count(one)
+            assert client.flush() is False
+        assert client.unreported == one + one + one
+        store = InProcessStore(router, tmp_path / "memo.db").start()
+        try:
+            assert client.flush() is True and client.unreported.is_zero()
+            assert client.flush() is True
+            stats = _space_stats(session)
+            assert (stats["lookups"], stats["hits"], stats["robot_time_s"]) == (9, 6, 3.0)
+        finally:
+            client.close()
+            store.stop()

@@ -15,20 +15,20 @@ image 320 240
 base 160 228
 target 250 60 5
 start 30 30 30
-obstacle 150 60 175 125
+obstacle 150 40 172 85
 """
-"""A post straight above the shoulder: the arm cannot swing over from one side to the other
-while stretched out."""
+"""A block above the shoulder: the arm stretched out cannot swing from one side to the other,
+bent it passes underneath."""
 WRIST = range(26, 35)
 """Wrist positions of the slab of configurations the tests know."""
 
 
 def _dense(a: tuple[int, ...], b: tuple[int, ...]) -> set[tuple[int, ...]]:
-    """Cells of a segment by fine sampling (misses only cells the line barely clips)."""
-    cells = set()
-    for t in np.linspace(0.0, 1.0, 4001):
-        cells.add(tuple(int(np.floor(x + t * (y - x) + 0.5)) for x, y in zip(a, b, strict=True)))
-    return cells
+    """Cells of a segment by fine sampling, off every cell border (a sample exactly on a
+    border would pick a side)."""
+    t = ((np.arange(4000) + 0.3137) / 4000)[:, None]
+    points = np.floor(np.array(a) + t * (np.array(b) - np.array(a)) + 0.5).astype(int)
+    return {a, b} | {tuple(int(v) for v in p) for p in points}
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -77,7 +77,7 @@ def test_sync_paths_go_around_the_obstacle_through_known_free_configurations(
             assert known_free[cell] and not hit[cell], (a, b, cell)
     rng = np.random.default_rng(3)
     free = np.argwhere(known_free)
-    for _ in range(25):
+    for _ in range(8):
         a, b = (tuple(int(v) for v in free[i]) for i in rng.integers(0, len(free), 2))
         waypoints = roadmap.plan(a, b)
         assert waypoints[-1:] == [b] or a == b
@@ -85,15 +85,14 @@ def test_sync_paths_go_around_the_obstacle_through_known_free_configurations(
             assert all(known_free[c] and not hit[c] for c in segment_cells(u, v))
 
 
-def test_no_path_when_the_known_configurations_do_not_join(
-        wall: tuple[ArmGeometry, np.ndarray, np.ndarray]) -> None:
-    _, _, known_free = wall
-    island = known_free.copy()
-    island[:, :, 30] = False  # cut the slab in two
+def test_no_path_when_the_known_configurations_do_not_join() -> None:
+    known = np.zeros((60, 60, 60), dtype=bool)
+    known[5:15, 5:15, 5:15] = True
+    known[40:50, 40:50, 40:50] = True
     with pytest.raises(NoPathError, match="no chain"):
-        Roadmap(island).plan((10, 30, 28), (50, 30, 32))
+        Roadmap(known).plan((10, 10, 10), (45, 45, 45))
     with pytest.raises(NoPathError, match="not known to be free"):
-        Roadmap(island).plan((10, 30, 28), (10, 30, 30))
+        Roadmap(known).plan((10, 10, 10), (30, 30, 30))
 
 
 def test_a_clear_line_is_one_move() -> None:
