@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
+import itertools
 import json
 import multiprocessing as mp
 import os
@@ -36,12 +37,13 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import emit, machine, percentile, rounded  # noqa: E402
+from _common import emit, machine, percentile, rounded
 
-from coordinator import CoordinatorService, load_run_config  # noqa: E402
-from schemas import Job, JobBatch, Result, free_endpoint, open_session  # noqa: E402
-from workers import Backend, Worker, WorkerConfig  # noqa: E402
+from coordinator import CoordinatorService, load_run_config
+from schemas import Job, JobBatch, Result, free_endpoint, open_session
+from workers import Backend, Worker, WorkerConfig
 
+SIGN = {"short": -1.0, "long": 1.0}
 RUN_FILE = """\
 task = "reaching"
 env = "{env}"
@@ -59,10 +61,18 @@ lease_s = 60.0
 
 
 class InstantBackend(Backend):
-    """A backend whose evaluation costs nothing: the fitness is a function of the length."""
+    """A backend whose evaluation costs nothing: the fitness is a function of the length.
+
+    ``sign`` -1 favours short programs (the population shrinks: the cheapest messages and
+    breeding); +1 favours long ones (it grows to the size limit: the dearest).
+    """
+
+    def __init__(self, sign: float = -1.0) -> None:
+        self.sign = sign
 
     def evaluate(self, batch: JobBatch, job: Job) -> Result:
-        return Result(job_id=job.job_id, program=job.program, fitness=-float(len(job.program)))
+        return Result(job_id=job.job_id, program=job.program,
+                      fitness=self.sign * float(len(job.program)))
 
 
 class TimedWorker(Worker):
@@ -85,10 +95,10 @@ class TimedWorker(Worker):
         self.rounds.append((self._asked, time.perf_counter() - started, len(results)))
 
 
-def worker_main(endpoint: str, worker_id: str, batch: int, out: str) -> None:
+def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str) -> None:
     """A spawned worker process: serve until the run is over, then write its round trips."""
     with open_session("client", connect=[endpoint]) as session:
-        worker = TimedWorker(session, InstantBackend(),
+        worker = TimedWorker(session, InstantBackend(sign),
                              WorkerConfig(worker_id=worker_id, batch=batch, give_up_s=2.0))
         worker.run()
     Path(out).write_text(json.dumps(worker.rounds))
@@ -137,20 +147,21 @@ def start_router(endpoint: str, log: Path) -> subprocess.Popen[bytes]:
 
 
 def measure(workers: int, batch: int, jobs: int, population: int, env: str,
-            checkpoint_s: float, profile: bool, tmp: Path) -> dict[str, Any]:
+            checkpoint_s: float, profile: bool, sizes: str, tmp: Path) -> dict[str, Any]:
     endpoint = free_endpoint()
     router = start_router(endpoint, tmp / "router.log")
     try:
-        return _measure(endpoint, workers, batch, jobs, population, env, checkpoint_s,
-                        profile, tmp)
+        record = _measure(endpoint, workers, batch, jobs, population, env, checkpoint_s,
+                          profile, SIGN[sizes], tmp)
+        return {"programs": sizes, **record}
     finally:
         os.kill(router.pid, signal.SIGTERM)
         router.wait(10)
 
 
 def _measure(endpoint: str, workers: int, batch: int, jobs: int, population: int, env: str,
-             checkpoint_s: float, profile: bool, tmp: Path) -> dict[str, Any]:
-    tag = f"w{workers}-b{batch}"
+             checkpoint_s: float, profile: bool, sign: float, tmp: Path) -> dict[str, Any]:
+    tag = f"w{workers}-b{batch}-{'long' if sign > 0 else 'short'}"
     run_file = tmp / f"{tag}.toml"
     run_file.write_text(RUN_FILE.format(env=env, population=population, jobs=jobs,
                                         max_batch=max(batch, 1), checkpoint_s=checkpoint_s))
@@ -163,7 +174,7 @@ def _measure(endpoint: str, workers: int, batch: int, jobs: int, population: int
         results_clock = HandlerClock(service._on_results, profile)
         service._on_jobs, service._on_results = jobs_clock, results_clock  # type: ignore
         children = [ctx.Process(target=worker_main,
-                                args=(endpoint, f"{tag}-{i}", batch, str(outs[i])))
+                                args=(endpoint, f"{tag}-{i}", batch, sign, str(outs[i])))
                     for i in range(workers)]
         for child in children:
             child.start()
@@ -255,19 +266,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--population", type=int, default=200)
     parser.add_argument("--checkpoint-s", type=float, default=2.0,
                         help="coordinator checkpoint interval (default 2 s, as shipped)")
+    parser.add_argument("--programs", choices=list(SIGN), nargs="+", default=["short"],
+                        help="fitness favours short programs (cheap) or long ones (dear)")
     parser.add_argument("--profile", action="store_true",
                         help="add a cProfile of the coordinator's handlers")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="evofleet-dispatch-") as tmp:
-        for workers in args.workers:
-            for batch in args.batch:
-                record = measure(workers, batch, args.jobs, args.population, args.env,
-                                 args.checkpoint_s, args.profile, Path(tmp))
-                profile = record.pop("profile", None)
-                emit(record, args.json)
-                if profile:
-                    for handler, lines in profile.items():
-                        print(f"# {handler} handler", *lines, sep="\n", file=sys.stderr)
+        for sizes, workers, batch in itertools.product(args.programs, args.workers, args.batch):
+            record = measure(workers, batch, args.jobs, args.population, args.env,
+                             args.checkpoint_s, args.profile, sizes, Path(tmp))
+            profile = record.pop("profile", None)
+            emit(record, args.json)
+            for handler, lines in (profile or {}).items():
+                print(f"# {handler} handler", *lines, sep="\n", file=sys.stderr)
     return 0
 
 

@@ -26,7 +26,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import emit, machine, rounded  # noqa: E402
+from _common import emit, machine, rounded
 
 HERE = Path(__file__).resolve().parent
 

@@ -133,6 +133,17 @@ def _worker_parser(subparsers: Any) -> None:
     p.add_argument("--id", dest="worker_id", help="worker id (default <host>-<pid>)")
     p.add_argument("--batch", type=int, default=8, help="jobs asked for per request")
     p.add_argument("--stay", action="store_true", help="keep serving after the run ends")
+    memo = p.add_argument_group("memo (on-line evaluation)")
+    memo.add_argument("--memo", action="store_true",
+                      help="evaluate through the shared memo store, treating the robot as "
+                      "physical: every physical or sync move costs robot time")
+    memo.add_argument("--move-s", type=float, default=1.0,
+                      help="robot time of one physical or sync move, s (default 1)")
+    memo.add_argument("--real-time", action="store_true",
+                      help="really wait for the robot time of each move")
+    memo.add_argument("--journal-dir", type=Path, default=Path("journals"),
+                      help="where unacknowledged observations are journalled (default "
+                      "./journals)")
     p.add_argument("--record", metavar="FILE",
                    help="append a JSON line per acknowledged result (job id, verdict) to FILE")
     p.add_argument("-v", "--verbose", action="count", default=0)
@@ -142,19 +153,33 @@ def _worker_parser(subparsers: Any) -> None:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from workers import SimBackend, Worker, WorkerConfig, default_worker_id
+    from workers import Worker, WorkerConfig, default_worker_id
 
     setup_logging(args.verbose, args.log_file)
     config = WorkerConfig(worker_id=args.worker_id or default_worker_id(), run=args.run,
                           batch=args.batch, exit_when_done=not args.stay, record=args.record)
-    backend = SimBackend()
     with connect(args) as session:
+        backend = _backend(args, session, config.worker_id)
         worker = Worker(session, backend, config, keys=keys_of(args))
         install_stop_handlers(worker.stop_event.set)
-        evaluated = worker.run()
-    backend.close()
+        try:
+            evaluated = worker.run()
+        finally:
+            backend.close()
     print(f"worker {config.worker_id}: {evaluated} evaluations", file=sys.stderr)
     return 0
+
+
+def _backend(args: argparse.Namespace, session: Any, worker_id: str) -> Any:
+    from robot_agents import SimArm
+    from workers import MemoBackend, RobotClock, SimBackend
+
+    if not args.memo:
+        return SimBackend()
+    clock = RobotClock(move_s=args.move_s, real_time=args.real_time)
+    return MemoBackend(session, lambda world: SimArm(world, robot_id=f"sim-{worker_id}"),
+                       keys=keys_of(args), journal_dir=args.journal_dir / worker_id,
+                       clock=clock)
 
 
 # ------------------------------------------------------------------ status

@@ -27,6 +27,12 @@ def register_up(subparsers: Any) -> None:
     p.add_argument("--listen", default="tcp/127.0.0.1:7447",
                    help="router endpoint (default tcp/127.0.0.1:7447; 'auto' picks a free port)")
     p.add_argument("--batch", type=int, default=8, help="jobs per worker request")
+    p.add_argument("--online", action="store_true",
+                   help="evaluate through a memo store started with the fleet, the simulated "
+                   "arm treated as a physical robot (every physical or sync move costs robot "
+                   "time); the summary gains a 'memo' object")
+    p.add_argument("--move-s", type=float, default=1.0,
+                   help="with --online: robot time of one physical or sync move, s")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
     p.add_argument("--prefix", default="evofleet", help="key expression prefix")
@@ -149,11 +155,17 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
                                                           "endpoint": endpoint}) + "\n")
     fleet.start("router", ["router", "--listen", endpoint])
     _wait_for_router(endpoint)
+    memo_argv: list[str] = []
+    if args.online:
+        fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")])
+        memo_argv = ["--memo", "--move-s", str(args.move_s),
+                     "--journal-dir", str(run_dir / "journals")]
+        _wait_for_memo(endpoint, args.prefix)
     coordinator = fleet.start("coordinator", _coordinator_argv(args, config))
     for index in range(args.workers):
         fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
                                         "--id", f"{config.run[:40]}-w{index}",
-                                        "--batch", str(args.batch)])
+                                        "--batch", str(args.batch), *memo_argv])
     progress = _Progress(enabled=not args.quiet)
     with _session(endpoint) as session:
         from schemas import Keys, Status
@@ -180,7 +192,32 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
             print(f"evofleet up: the coordinator failed (exit {coordinator.exitcode}); see "
                   f"{run_dir / 'logs' / 'coordinator.log'}", file=sys.stderr)
         return None
-    return json.loads((run_dir / "summary.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    if args.online:
+        summary["memo"] = _memo_summary(fleet, endpoint, args.prefix)
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _wait_for_memo(endpoint: str, prefix: str) -> None:
+    from memo_store import wait_for_store
+    from schemas import Keys
+
+    with _session(endpoint) as session:
+        wait_for_store(session, Keys(prefix), timeout_s=20.0)
+
+
+def _memo_summary(fleet: _Fleet, endpoint: str, prefix: str) -> dict[str, Any]:
+    """The store's statistics once every worker has handed in its counts."""
+    from memo_store import query_stats
+    from schemas import Keys
+
+    for name, process in fleet.children.items():
+        if name.startswith("worker"):
+            process.join(30.0)
+    with _session(endpoint) as session:
+        stats = query_stats(session, Keys(prefix))
+    return {**stats["totals"], "spaces": stats["spaces"]}
 
 
 def _coordinator_argv(args: argparse.Namespace, config: Any) -> list[str]:

@@ -10,7 +10,8 @@ One client serves one worker in one space (it is not thread-safe). It
   restart, or by a client opened on the same journal after a worker restart), and the store
   keeps each observation id once;
 * accumulates counters and reports them as sealed, journaled, numbered increments, so that the
-  store counts each exactly once.
+  store counts each exactly once (counts made while a sealed report still waits for its
+  acknowledgement are merged into the next report; they are not journaled before that).
 
 When no store answers, the client keeps working from its cache and journal and tries again
 after ``retry_s``.
@@ -62,7 +63,13 @@ log = logging.getLogger("memo_store")
 
 
 class MemoClient:
-    """A worker's view of one memo space."""
+    """A worker's view of one memo space.
+
+    ``journal``: file of unacknowledged observations and reports (None: kept in memory only);
+    ``timeout_s``: timeout of one query, s; ``retry_s``: pause before asking a store that did
+    not answer again, s; ``preload``: read the whole space at start; ``prefetch``: a local miss
+    also asks for the key's uncached grid neighbours; ``fsync``: fsync each journal record.
+    """
 
     def __init__(self, session: Any, spec: SpaceSpec, *, keys: Keys | None = None,
                  journal: str | Path | None = None, timeout_s: float = 5.0,
@@ -95,9 +102,15 @@ class MemoClient:
             self._subscriber = session.declare_subscriber(
                 self.keys.memo(spec.name, "events"), zenoh.handlers.RingChannel(_EVENTS))
         except zenoh.ZError as exc:
+            if self.journal is not None:
+                self.journal.close()
             raise TransportError(f"cannot subscribe to {self.keys.memo(spec.name, 'events')}: "
                                  f"{exc}") from exc
-        self._contact()
+        try:
+            self._contact()
+        except BaseException:
+            self._release()
+            raise
 
     # connection and replay ----------------------------------------------------------------
 
@@ -364,6 +377,9 @@ class MemoClient:
             self.flush()
         except (MemoError, TransportError) as exc:
             log.warning("memo client closing with unsent data: %s", exc)
+        self._release()
+
+    def _release(self) -> None:
         with contextlib.suppress(zenoh.ZError):
             self._subscriber.undeclare()
         if self.journal is not None:

@@ -1,6 +1,6 @@
 """Workers: the job loop and the program interpreters."""
 
-from ._backends import Backend, SimBackend
+from ._backends import Backend, MemoBackend, RobotFactory, SimBackend
 from ._clock import RobotClock
 from ._memo_source import EvaluationMemo, MemoSource, memo_space_for
 from ._reaching import (
@@ -24,9 +24,11 @@ __all__ = [
     "Evaluation",
     "EvaluationMemo",
     "GeometrySource",
+    "MemoBackend",
     "MemoSource",
     "MotionSource",
     "RobotClock",
+    "RobotFactory",
     "SimBackend",
     "Worker",
     "WorkerConfig",

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
-from robot_agents import ArmGeometry, parse_world
-from schemas import Job, JobBatch, Program, Result
+from memo_store import MemoClient
+from robot_agents import ArmGeometry, ArmRobot, World, parse_world
+from schemas import Job, JobBatch, Keys, Program, Result
 
+from ._clock import RobotClock
+from ._memo_source import MemoSource, memo_space_for
 from ._reaching import GeometrySource, evaluate
 
-__all__ = ["Backend", "SimBackend"]
+__all__ = ["Backend", "MemoBackend", "RobotFactory", "SimBackend"]
 
 
 class Backend(ABC):
@@ -49,3 +55,65 @@ class SimBackend(Backend):
         return Result(job_id=job.job_id, program=job.program, fitness=outcome.fitness,
                       distance=outcome.distance, moves=outcome.moves, solved=outcome.solved,
                       eval_s=time.perf_counter() - started)
+
+
+RobotFactory = Callable[[World], ArmRobot]
+"""Makes the robot that works in a world (a SimArm on-line, a PhysicalArm on hardware)."""
+
+
+class _Bound:
+    """One world's robot, its memo client and the motion source over both."""
+
+    def __init__(self, robot: ArmRobot, client: MemoClient, source: MemoSource) -> None:
+        self.robot, self.client, self.source = robot, client, source
+
+
+class MemoBackend(Backend):
+    """Evaluates through the shared memo store: a hit is a virtual move, a miss moves the robot.
+
+    One robot, memo client and source per world; the client journals observations not yet
+    acknowledged under ``journal_dir`` so a restarted worker replays them exactly once.
+    """
+
+    def __init__(self, session: Any, robot_factory: RobotFactory, *, keys: Keys | None = None,
+                 journal_dir: Path | None = None, clock: RobotClock | None = None) -> None:
+        self.session = session
+        self.robot_factory = robot_factory
+        self.keys = keys or Keys()
+        self.journal_dir = journal_dir
+        self.clock = clock or RobotClock()
+        self._bound: dict[str, _Bound] = {}
+
+    def bind(self, batch: JobBatch) -> _Bound:
+        bound = self._bound.get(batch.world)
+        if bound is None:
+            robot = self.robot_factory(parse_world(batch.world, name=batch.env, path=batch.env))
+            spec = memo_space_for(robot)
+            journal = self.journal_dir / f"{spec.name}.journal" if self.journal_dir else None
+            client = MemoClient(self.session, spec, keys=self.keys, journal=journal)
+            bound = _Bound(robot, client, MemoSource(robot, client, self.clock))
+            self._bound[batch.world] = bound
+            self.space, self.physical = spec.name, spec.physical
+        return bound
+
+    def evaluate(self, batch: JobBatch, job: Job) -> Result:
+        started = time.perf_counter()
+        bound = self.bind(batch)
+        outcome = evaluate(Program.from_tokens(job.program), bound.source,
+                           bound.robot.world.start, batch.budget)
+        memo = bound.source.end_evaluation()
+        robot_s = memo.robot_time_s if memo is not None else 0.0
+        return Result(job_id=job.job_id, program=job.program, fitness=outcome.fitness,
+                      distance=outcome.distance, moves=outcome.moves, solved=outcome.solved,
+                      eval_s=time.perf_counter() - started, robot_s=robot_s)
+
+    def close(self) -> None:
+        """Hand every count and observation to the store, then release robots."""
+        for bound in self._bound.values():
+            try:
+                bound.source.flush()
+            finally:
+                bound.client.close()
+                bound.robot.stop()
+                bound.robot.close()
+        self._bound.clear()

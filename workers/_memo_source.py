@@ -75,7 +75,12 @@ class _Tally:
 
 
 class MemoSource:
-    """A motion source that asks the memo first and moves ``robot`` only on a miss."""
+    """A motion source that asks the memo first and moves ``robot`` only on a miss.
+
+    Every evaluation starts with :meth:`begin`; :meth:`end_evaluation` (or the next
+    ``begin``) closes it, returns its :class:`EvaluationMemo` and hands its counts to the
+    client, which reports them to the store every ``report_every`` evaluations.
+    """
 
     def __init__(self, robot: ArmRobot, client: MemoClient, clock: RobotClock | None = None,
                  *, record_sync: bool = True, max_replans: int = 3, report_every: int = 1,
