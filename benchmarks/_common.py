@@ -7,11 +7,16 @@ and records the machine it ran on, so that numbers from different runs can be to
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
 import math
+import multiprocessing as mp
 import os
 import platform
+import signal
+import socket
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -25,7 +30,10 @@ from robot_agents import World, find_world, parse_world
 
 __all__ = [
     "DOCS_IMG",
+    "RUN_FILE",
     "EnvFile",
+    "FleetRun",
+    "HandlerClock",
     "Timing",
     "add_common_options",
     "emit",
@@ -34,6 +42,10 @@ __all__ = [
     "percentile",
     "program_texts",
     "rounded",
+    "run_fleet",
+    "save_plot",
+    "sim_worker_main",
+    "start_router",
     "time_calls",
 ]
 
@@ -127,3 +139,144 @@ def rounded(record: dict[str, Any], digits: int = 4) -> dict[str, Any]:
     """Floats rounded to ``digits`` significant digits, for readable JSON."""
     return {k: (float(f"{v:.{digits}g}") if isinstance(v, float) else v)
             for k, v in record.items()}
+
+
+# ------------------------------------------------------------------ a fleet on this machine
+RUN_FILE = """\
+task = "reaching"
+env = "{env}"
+seed = {seed}
+[gp]
+population = {population}
+max_evaluations = {jobs}
+stagnation_generations = 1e9
+[dispatch]
+max_batch = {max_batch}
+checkpoint_s = {checkpoint_s}
+linger_s = 0.3
+lease_s = 60.0
+"""
+"""A run that ends only at its evaluation budget."""
+
+
+class HandlerClock:
+    """Wraps a coordinator handler: call durations, first and last call, optional profile."""
+
+    def __init__(self, handler: Callable[[bytes], bytes], profile: bool = False) -> None:
+        self.handler = handler
+        self.durations: list[float] = []
+        self.first = self.last = 0.0
+        self.profiler = cProfile.Profile() if profile else None
+
+    def __call__(self, payload: bytes) -> bytes:
+        started = time.perf_counter()
+        if self.profiler is not None:
+            self.profiler.enable()
+        try:
+            return self.handler(payload)
+        finally:
+            if self.profiler is not None:
+                self.profiler.disable()
+            now = time.perf_counter()
+            self.first = self.first or started
+            self.last = now
+            self.durations.append(now - started)
+
+
+def start_router(endpoint: str, log: Path) -> subprocess.Popen[bytes]:
+    """``evofleet router`` as a child process, returned once it accepts connections."""
+    with open(log, "ab") as out:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "evofleet.cli", "router", "--listen", endpoint],
+            stdout=out, stderr=subprocess.STDOUT)
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection((host, int(port)), timeout=0.2):
+                return process
+        except OSError:
+            time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    raise SystemExit(f"the router did not start on {endpoint}; see {log}")
+
+
+def sim_worker_main(endpoint: str, worker_id: str, batch: int) -> None:
+    """A spawned worker process on the ideal simulated arm (as ``evofleet worker``)."""
+    from schemas import open_session
+    from workers import SimBackend, Worker, WorkerConfig
+
+    with open_session("client", connect=[endpoint]) as session:
+        Worker(session, SimBackend(), WorkerConfig(worker_id=worker_id, batch=batch,
+                                                   give_up_s=2.0)).run()
+
+
+@dataclass(frozen=True)
+class FleetRun:
+    """What one fleet run measured."""
+
+    evaluations: int
+    """Results the coordinator accepted."""
+    wall_s: float
+    """From the first job request to the last result handed in, s."""
+    jobs: HandlerClock
+    """The coordinator's job-request handler."""
+    results: HandlerClock
+    """The coordinator's result handler."""
+
+
+def run_fleet(run_text: str, tmp: Path, workers: int, target: Callable[..., None],
+              args: Callable[[str, int], tuple[Any, ...]], profile: bool = False) -> FleetRun:
+    """A router process, the coordinator in this process and ``workers`` spawned workers.
+
+    ``target(*args(endpoint, index))`` is each worker's entry point; the run described by
+    ``run_text`` (a TOML run file) is served to its end.
+    """
+    from coordinator import CoordinatorService, load_run_config
+    from schemas import free_endpoint, open_session
+
+    endpoint = free_endpoint()
+    router = start_router(endpoint, tmp / "router.log")
+    try:
+        run_file = tmp / f"run-{time.monotonic_ns()}.toml"
+        run_file.write_text(run_text)
+        config = load_run_config(run_file, run=f"bench-{run_file.stem}")
+        ctx = mp.get_context("spawn")
+        with open_session("client", connect=[endpoint]) as session:
+            service = CoordinatorService(session, config, tmp / config.run)
+            jobs, results = HandlerClock(service._on_jobs, profile), HandlerClock(
+                service._on_results, profile)
+            service._on_jobs, service._on_results = jobs, results  # type: ignore[method-assign]
+            children = [ctx.Process(target=target, args=args(endpoint, i))
+                        for i in range(workers)]
+            for child in children:
+                child.start()
+            summary = service.run()
+        for child in children:
+            child.join(30)
+            if child.is_alive():
+                child.kill()
+                child.join(5)
+    finally:
+        os.kill(router.pid, signal.SIGTERM)
+        router.wait(10)
+    return FleetRun(summary["evaluations"], results.last - jobs.first, jobs, results)
+
+
+def save_plot(name: str, draw: Callable[[Any], None], title: str) -> Path:
+    """Draw one figure with ``draw(axes)`` and save it as docs/img/perf_<name>.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(figsize=(6.0, 3.6), dpi=110)
+    draw(axes)
+    axes.set_title(title, fontsize=10)
+    axes.grid(alpha=0.3)
+    fig.tight_layout()
+    DOCS_IMG.mkdir(parents=True, exist_ok=True)
+    path = DOCS_IMG / f"perf_{name}.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -22,14 +22,9 @@ import cProfile
 import io
 import itertools
 import json
-import multiprocessing as mp
-import os
 import pstats
-import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -37,27 +32,21 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import emit, machine, percentile, rounded
+from _common import (
+    RUN_FILE,
+    FleetRun,
+    emit,
+    machine,
+    percentile,
+    rounded,
+    run_fleet,
+    save_plot,
+)
 
-from coordinator import CoordinatorService, load_run_config
-from schemas import Job, JobBatch, Result, free_endpoint, open_session
+from schemas import Job, JobBatch, Result, open_session
 from workers import Backend, Worker, WorkerConfig
 
 SIGN = {"short": -1.0, "long": 1.0}
-RUN_FILE = """\
-task = "reaching"
-env = "{env}"
-seed = 11
-[gp]
-population = {population}
-max_evaluations = {jobs}
-stagnation_generations = 1e9
-[dispatch]
-max_batch = {max_batch}
-checkpoint_s = {checkpoint_s}
-linger_s = 0.3
-lease_s = 60.0
-"""
 
 
 class InstantBackend(Backend):
@@ -104,92 +93,21 @@ def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str
     Path(out).write_text(json.dumps(worker.rounds))
 
 
-class HandlerClock:
-    """Wraps a coordinator handler: call durations, first and last call, optional profile."""
-
-    def __init__(self, handler: Callable[[bytes], bytes], profile: bool) -> None:
-        self.handler = handler
-        self.durations: list[float] = []
-        self.first = self.last = 0.0
-        self.profiler = cProfile.Profile() if profile else None
-
-    def __call__(self, payload: bytes) -> bytes:
-        started = time.perf_counter()
-        if self.profiler is not None:
-            self.profiler.enable()
-        try:
-            return self.handler(payload)
-        finally:
-            if self.profiler is not None:
-                self.profiler.disable()
-            now = time.perf_counter()
-            self.first = self.first or started
-            self.last = now
-            self.durations.append(now - started)
-
-
-def start_router(endpoint: str, log: Path) -> subprocess.Popen[bytes]:
-    process = subprocess.Popen(
-        [sys.executable, "-m", "evofleet.cli", "router", "--listen", endpoint],
-        stdout=open(log, "ab"), stderr=subprocess.STDOUT)  # noqa: SIM115 - child owns it
-    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
-    import socket
-
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection((host, int(port)), timeout=0.2):
-                return process
-        except OSError:
-            time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    raise SystemExit(f"router did not start on {endpoint}; see {log}")
-
-
 def measure(workers: int, batch: int, jobs: int, population: int, env: str,
             checkpoint_s: float, profile: bool, sizes: str, tmp: Path) -> dict[str, Any]:
-    endpoint = free_endpoint()
-    router = start_router(endpoint, tmp / "router.log")
-    try:
-        record = _measure(endpoint, workers, batch, jobs, population, env, checkpoint_s,
-                          profile, SIGN[sizes], tmp)
-        return {"programs": sizes, **record}
-    finally:
-        os.kill(router.pid, signal.SIGTERM)
-        router.wait(10)
-
-
-def _measure(endpoint: str, workers: int, batch: int, jobs: int, population: int, env: str,
-             checkpoint_s: float, profile: bool, sign: float, tmp: Path) -> dict[str, Any]:
-    tag = f"w{workers}-b{batch}-{'long' if sign > 0 else 'short'}"
-    run_file = tmp / f"{tag}.toml"
-    run_file.write_text(RUN_FILE.format(env=env, population=population, jobs=jobs,
-                                        max_batch=max(batch, 1), checkpoint_s=checkpoint_s))
-    config = load_run_config(run_file, run=f"dispatch-{tag}-{os.getpid()}")
-    ctx = mp.get_context("spawn")
+    tag = f"w{workers}-b{batch}-{sizes}"
     outs = [tmp / f"{tag}-{i}.json" for i in range(workers)]
-    with open_session("client", connect=[endpoint]) as session:
-        service = CoordinatorService(session, config, tmp / config.run)
-        jobs_clock = HandlerClock(service._on_jobs, profile)
-        results_clock = HandlerClock(service._on_results, profile)
-        service._on_jobs, service._on_results = jobs_clock, results_clock  # type: ignore
-        children = [ctx.Process(target=worker_main,
-                                args=(endpoint, f"{tag}-{i}", batch, sign, str(outs[i])))
-                    for i in range(workers)]
-        for child in children:
-            child.start()
-        summary = service.run()
-    for child in children:
-        child.join(30)
-        if child.is_alive():
-            child.kill()
-    record = _record(workers, batch, summary["evaluations"], jobs_clock, results_clock, outs)
+    run_text = RUN_FILE.format(env=env, seed=11, population=population, jobs=jobs,
+                               max_batch=max(batch, 1), checkpoint_s=checkpoint_s)
+    fleet = run_fleet(run_text, tmp, workers, worker_main, lambda endpoint, i: (
+        endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i])), profile=profile)
+    record = {"programs": sizes, **_record(workers, batch, fleet, outs)}
     if profile:
-        evaluations = max(summary["evaluations"], 1)
-        record.update(_breakdown(jobs_clock.profiler, JOBS_PARTS, evaluations))
-        record.update(_breakdown(results_clock.profiler, RESULTS_PARTS, evaluations))
-        record["profile"] = {"jobs": _top(jobs_clock.profiler), "results":
-                             _top(results_clock.profiler)}
+        evaluations = max(fleet.evaluations, 1)
+        record.update(_breakdown(fleet.jobs.profiler, JOBS_PARTS, evaluations))
+        record.update(_breakdown(fleet.results.profiler, RESULTS_PARTS, evaluations))
+        record["profile"] = {"jobs": _top(fleet.jobs.profiler),
+                             "results": _top(fleet.results.profiler)}
     return record
 
 
@@ -228,19 +146,18 @@ def _breakdown(profiler: cProfile.Profile | None, parts: dict[str, tuple[str, st
     return out
 
 
-def _record(workers: int, batch: int, evaluations: int, jobs_clock: HandlerClock,
-            results_clock: HandlerClock, outs: list[Path]) -> dict[str, Any]:
-    wall = results_clock.last - jobs_clock.first
+def _record(workers: int, batch: int, fleet: FleetRun, outs: list[Path]) -> dict[str, Any]:
+    evaluations, wall = fleet.evaluations, fleet.wall_s
     rounds = [r for out in outs if out.exists() for r in json.loads(out.read_text())]
     per_job = [(ask + hand_in) / n for ask, hand_in, n in rounds if n]
-    handler_s = sum(jobs_clock.durations) + sum(results_clock.durations)
+    handler_s = sum(fleet.jobs.durations) + sum(fleet.results.durations)
     return rounded({
         "benchmark": "dispatch", "workers": workers, "batch": batch, "jobs": evaluations,
         "wall_s": wall, "jobs_per_s": evaluations / wall,
         "us_per_job": 1e6 * wall / evaluations,
         "coordinator_us_per_job": 1e6 * handler_s / evaluations,
-        "jobs_handler_us_p50": 1e6 * percentile(jobs_clock.durations, 0.5),
-        "results_handler_us_p50": 1e6 * percentile(results_clock.durations, 0.5),
+        "jobs_handler_us_p50": 1e6 * percentile(fleet.jobs.durations, 0.5),
+        "results_handler_us_p50": 1e6 * percentile(fleet.results.durations, 0.5),
         "round_trip_us_per_job_p50": 1e6 * percentile(per_job, 0.5) if per_job else None,
         "round_trip_us_per_job_p99": 1e6 * percentile(per_job, 0.99) if per_job else None,
         **machine()})
@@ -254,6 +171,54 @@ def _top(profiler: cProfile.Profile | None, lines: int = 14) -> list[str]:
     text = stream.getvalue().splitlines()
     start = next(i for i, line in enumerate(text) if line.strip().startswith("ncalls"))
     return [line.rstrip() for line in text[start:start + lines + 1]]
+
+
+def wire_costs(sizes: list[int], batch: int = 32) -> list[dict[str, Any]]:
+    """Per-job cost of each message step for programs of about ``size`` tokens (no zenoh)."""
+    import msgpack
+    import numpy as np
+
+    from coordinator import grow
+    from schemas import REACHING, JobBatch, Program, ResultBatch
+
+    rng = np.random.default_rng(5)
+    records = []
+    for size in sizes:
+        programs: list[Program] = []
+        while len(programs) < batch:
+            program = grow(REACHING, 17, rng, root_function=True)
+            if size // 2 <= len(program) <= size * 2:
+                programs.append(program)
+        jobs = tuple(Job(f"run.0.{i}", p.tokens) for i, p in enumerate(programs))
+        job_batch = JobBatch(run="run", task="reaching", env="A", world="x" * 600, budget=200,
+                             lease_s=30.0, jobs=jobs)
+        results = ResultBatch(worker="w", results=tuple(
+            Result(job_id=j.job_id, program=j.program, fitness=900.0) for j in jobs))
+        job_bytes, result_bytes = job_batch.encode(), results.encode()
+        raw = msgpack.unpackb(result_bytes)
+        steps: dict[str, Callable[[], object]] = {
+            "job_batch_encode": job_batch.encode,
+            "job_batch_decode": lambda b=job_bytes: JobBatch.decode(b),
+            "result_batch_encode": results.encode,
+            "result_batch_decode": lambda b=result_bytes: ResultBatch.decode(b),
+            "program_from_tokens": lambda ps=programs: [Program.from_tokens(p.tokens) for p in ps],
+            "msgpack_pack_results": lambda r=raw: msgpack.packb(r),
+            "msgpack_unpack_results": lambda b=result_bytes: msgpack.unpackb(b),
+        }
+        record: dict[str, Any] = {"benchmark": "wire", "tokens_mean": sum(map(len, programs))
+                                  / batch, "batch": batch}
+        for name, step in steps.items():
+            best = min(_clock(step) for _ in range(5))
+            record[f"{name}_us_per_job"] = 1e6 * best / batch
+        records.append(rounded(record))
+    return records
+
+
+def _clock(step: Callable[[], object], number: int = 20) -> float:
+    started = time.perf_counter()
+    for _ in range(number):
+        step()
+    return (time.perf_counter() - started) / number
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -270,18 +235,41 @@ def main(argv: list[str] | None = None) -> int:
                         help="fitness favours short programs (cheap) or long ones (dear)")
     parser.add_argument("--profile", action="store_true",
                         help="add a cProfile of the coordinator's handlers")
+    parser.add_argument("--plot", action="store_true", help="save docs/img/perf_dispatch.png")
+    parser.add_argument("--wire-sizes", type=int, nargs="*", default=[10, 50, 150],
+                        help="program sizes of the message cost table (tokens; none: skip)")
     args = parser.parse_args(argv)
+    for record in wire_costs(args.wire_sizes):
+        emit(record, args.json)
+    records = []
     with tempfile.TemporaryDirectory(prefix="evofleet-dispatch-") as tmp:
         for sizes, workers, batch in itertools.product(args.programs, args.workers, args.batch):
             record = measure(workers, batch, args.jobs, args.population, args.env,
                              args.checkpoint_s, args.profile, sizes, Path(tmp))
             profile = record.pop("profile", None)
             emit(record, args.json)
+            records.append(record)
             for handler, lines in (profile or {}).items():
                 print(f"# {handler} handler", *lines, sep="\n", file=sys.stderr)
+    if args.plot:
+        plot(records)
     return 0
 
 
+def plot(records: list[dict[str, Any]]) -> None:
+    def draw(axes: Any) -> None:
+        for sizes, batch in sorted({(r["programs"], r["batch"]) for r in records}):
+            rows = sorted((r["workers"], r["us_per_job"]) for r in records
+                          if r["batch"] == batch and r["programs"] == sizes)
+            axes.plot(*zip(*rows, strict=True), marker="o", label=f"batch {batch}, {sizes}")
+        axes.axhline(100, color="grey", linestyle="--", linewidth=1, label="100 us target")
+        axes.set_xlabel("workers (processes)")
+        axes.set_ylabel("wall time per job, us")
+        axes.set_yscale("log")
+        axes.legend(fontsize=8)
+
+    save_plot("dispatch", draw, "Dispatch with an instant evaluation (2 cores)")
+
+
 if __name__ == "__main__":
-    threading.current_thread().name = "dispatch"
     sys.exit(main())

@@ -81,6 +81,18 @@ class Ledger:
                 renewed += 1
         return renewed
 
+    def release(self, worker: str, job_ids: tuple[str, ...]) -> int:
+        """Requeue at once the leases ``worker`` gives back (its robot failed mid-job)."""
+        released = 0
+        for job_id in job_ids:
+            lease = self.leases.get(job_id)
+            if lease is not None and lease.worker == worker:
+                del self.leases[job_id]
+                self.queue.append((job_id, lease.program))
+                released += 1
+        self.requeued += released
+        return released
+
     def settle(self, job_id: str, finished: bool) -> str:
         """Record a result for ``job_id``; says whether to insert it."""
         if job_id in self.completed:

@@ -167,6 +167,9 @@ class CoordinatorService:
         with self._lock:
             self.workers.setdefault(request.worker, None)
             self.ledger.renew(request.worker, request.renew, deadline)
+            if self.ledger.release(request.worker, request.release):
+                log.info("%s released %d job(s) it could not finish", request.worker,
+                         len(request.release))
             over = self.done_reason is not None or self.strategy.stop_reason() is not None
             jobs = [] if over else self._lease(request, deadline)
             retry = 0.0 if jobs else self.config.dispatch.retry_s

@@ -166,6 +166,10 @@ def cmd_worker(args: argparse.Namespace) -> int:
             evaluated = worker.run()
         finally:
             backend.close()
+    if worker.failed:
+        print(f"worker {config.worker_id}: stopped after {evaluated} evaluations: "
+              f"{worker.failed}", file=sys.stderr)
+        return 1
     print(f"worker {config.worker_id}: {evaluated} evaluations", file=sys.stderr)
     return 0
 

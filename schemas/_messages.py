@@ -64,22 +64,31 @@ class JobRequest:
     """How many new jobs the worker wants now, 0..256 (0: only renew)."""
     renew: tuple[str, ...] = ()
     """Job ids whose leases the worker still works on (heartbeat)."""
+    release: tuple[str, ...] = ()
+    """Job ids the worker could not evaluate (its robot failed): requeue them now (1.1)."""
 
     def encode(self) -> bytes:
-        return pack(self.TYPE, {**asdict(self), "renew": list(self.renew)})
+        return pack(self.TYPE, {**asdict(self), "renew": list(self.renew),
+                                "release": list(self.release)})
 
     @classmethod
     def decode(cls, payload: bytes) -> JobRequest:
         f = unpack(payload, cls.TYPE)
-        renew = f.list("renew", max_len=MAX_BATCH, default=[])
-        if not all(isinstance(r, str) and len(r) <= 128 for r in renew):
-            raise SchemaError("job_request: 'renew' must hold job ids (strings)")
+        renew = _job_ids(f, "renew")
+        release = _job_ids(f, "release")
         return cls(worker=f.str("worker", max_len=64, pattern=is_name),
                    task=f.str("task", max_len=32, default="reaching"),
                    space=f.str("space", max_len=128, default=""),
                    physical=f.bool("physical", default=False),
                    max_jobs=f.int("max_jobs", lo=0, hi=MAX_BATCH, default=1),
-                   renew=tuple(renew))
+                   renew=tuple(renew), release=tuple(release))
+
+
+def _job_ids(f: Fields, key: str) -> list[str]:
+    ids = f.list(key, max_len=MAX_BATCH, default=[])
+    if not all(isinstance(i, str) and len(i) <= 128 for i in ids):
+        raise SchemaError(f"job_request: {key!r} must hold job ids (strings of at most 128)")
+    return ids
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,8 @@ __all__ = [
     "unpack",
 ]
 
-PROTOCOL_VERSION = (1, 0)
-"""(major, minor) of the wire protocol spoken by this version."""
+PROTOCOL_VERSION = (1, 1)
+"""(major, minor) of the wire protocol spoken by this version (1.1 added job release)."""
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
 """Largest payload any decoder accepts, bytes."""
 _MAX_NESTING = 16

@@ -2,6 +2,7 @@
 
 from ._backends import Backend, MemoBackend, RobotFactory, SimBackend
 from ._clock import RobotClock
+from ._errors import EvaluationFailed, WorkerError
 from ._memo_source import EvaluationMemo, MemoSource, memo_space_for
 from ._reaching import (
     ON_TARGET_PX,
@@ -22,6 +23,7 @@ __all__ = [
     "ArmBody",
     "Backend",
     "Evaluation",
+    "EvaluationFailed",
     "EvaluationMemo",
     "GeometrySource",
     "MemoBackend",
@@ -32,6 +34,7 @@ __all__ = [
     "SimBackend",
     "Worker",
     "WorkerConfig",
+    "WorkerError",
     "compile_program",
     "default_worker_id",
     "evaluate",

@@ -30,6 +30,7 @@ from schemas import (
 )
 
 from ._backends import Backend
+from ._errors import EvaluationFailed
 
 __all__ = ["Worker", "WorkerConfig", "default_worker_id"]
 
@@ -77,6 +78,8 @@ class Worker:
         self.done_runs: set[str] = set()
         self.evaluated = 0
         self.acknowledged = 0
+        self.failed: str | None = None
+        """Why the worker stopped on a fatal evaluation failure (None otherwise)."""
 
     def run(self) -> int:
         """Serve until stopped or the run is over; returns the number of evaluations."""
@@ -135,14 +138,34 @@ class Worker:
             self.tokens[batch.run] = self.session.liveliness().declare_token(
                 self.keys.worker(batch.run, self.config.worker_id))
         pending = {job.job_id for job in batch.jobs}
+        results: list[Result] = []
+        failure: EvaluationFailed | None = None
         with _Heartbeat(self, batch, pending):
-            results = []
             for job in batch.jobs:
                 if self.stop_event.is_set():
-                    return
-                results.append(self.backend.evaluate(batch, job))
+                    break
+                try:
+                    results.append(self.backend.evaluate(batch, job))
+                except EvaluationFailed as exc:
+                    failure = exc
+                    break
+                pending.discard(job.job_id)
                 self.evaluated += 1
-        self._hand_in(batch.run, results)
+        if results:
+            self._hand_in(batch.run, results)
+        if pending:
+            self._release(batch.run, tuple(sorted(pending)))
+        if failure is not None:
+            log.error("job failed, %d job(s) given back: %s", len(pending), failure)
+            if failure.fatal:
+                self.failed = str(failure)
+                self.stop_event.set()
+
+    def _release(self, run: str, job_ids: tuple[str, ...]) -> None:
+        """Give unfinished jobs back so the coordinator redoes them elsewhere at once."""
+        request = JobRequest(worker=self.config.worker_id, task=self.backend.task, max_jobs=0,
+                             release=job_ids)
+        self._get(self.keys.jobs(run), request.encode())
 
     def _hand_in(self, run: str, results: list[Result]) -> None:
         """Retry until the coordinator acknowledges (or refuses) the results."""
