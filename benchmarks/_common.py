@@ -150,13 +150,14 @@ seed = {seed}
 population = {population}
 max_evaluations = {jobs}
 stagnation_generations = 1e9
+target_fitness = 2000.0
 [dispatch]
 max_batch = {max_batch}
 checkpoint_s = {checkpoint_s}
 linger_s = 0.3
 lease_s = 60.0
 """
-"""A run that ends only at its evaluation budget."""
+"""A run that ends only at its evaluation budget (fitness never exceeds 1000)."""
 
 
 class HandlerClock:
