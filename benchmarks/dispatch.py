@@ -30,6 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import msgpack
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import (
@@ -64,33 +66,48 @@ class InstantBackend(Backend):
                       fitness=self.sign * float(len(job.program)))
 
 
-class TimedWorker(Worker):
-    """A worker that records the round trip of each request and each hand-in."""
+class TimedSession:
+    """A session whose queries are timed: (key kind, seconds, jobs carried) per query."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.rounds: list[tuple[float, float, int]] = []  # (ask s, hand-in s, jobs)
-        self._asked = 0.0
+    def __init__(self, session: Any) -> None:
+        self.session = session
+        self.queries: list[tuple[str, float, int]] = []
 
-    def _ask(self) -> list[JobBatch] | None:
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.session, name)
+
+    def get(self, key: str, **options: Any) -> list[Any]:
         started = time.perf_counter()
-        batches = super()._ask()
-        self._asked = time.perf_counter() - started
-        return batches
-
-    def _hand_in(self, run: str, results: list[Result]) -> None:
-        started = time.perf_counter()
-        super()._hand_in(run, results)
-        self.rounds.append((self._asked, time.perf_counter() - started, len(results)))
+        replies = list(self.session.get(key, **options))
+        elapsed = time.perf_counter() - started
+        if key.endswith("/results"):
+            carried = len(msgpack.unpackb(options["payload"])["results"])
+            self.queries.append(("results", elapsed, carried))
+        elif key.endswith("/jobs"):
+            carried = sum(len(msgpack.unpackb(r.ok.payload.to_bytes()).get("jobs", []))
+                          for r in replies if r.ok is not None)
+            self.queries.append(("jobs", elapsed, carried))
+        return replies
 
 
 def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str) -> None:
     """A spawned worker process: serve until the run is over, then write its round trips."""
     with open_session("client", connect=[endpoint]) as session:
-        worker = TimedWorker(session, InstantBackend(sign),
-                             WorkerConfig(worker_id=worker_id, batch=batch, give_up_s=2.0))
-        worker.run()
-    Path(out).write_text(json.dumps(worker.rounds))
+        timed = TimedSession(session)
+        Worker(timed, InstantBackend(sign),  # type: ignore[arg-type]
+               WorkerConfig(worker_id=worker_id, batch=batch, give_up_s=2.0)).run()
+    Path(out).write_text(json.dumps(round_trips(timed.queries)))
+
+
+def round_trips(queries: list[tuple[str, float, int]]) -> list[tuple[float, float, int]]:
+    """(ask s, hand-in s, jobs) per batch: each hand-in with the request that brought it."""
+    rounds, asked = [], 0.0
+    for kind, seconds, jobs in queries:
+        if kind == "jobs" and jobs:
+            asked = seconds
+        elif kind == "results":
+            rounds.append((asked, seconds, jobs))
+    return rounds
 
 
 def measure(workers: int, batch: int, jobs: int, population: int, env: str,
@@ -99,8 +116,10 @@ def measure(workers: int, batch: int, jobs: int, population: int, env: str,
     outs = [tmp / f"{tag}-{i}.json" for i in range(workers)]
     run_text = RUN_FILE.format(env=env, seed=11, population=population, jobs=jobs,
                                max_batch=max(batch, 1), checkpoint_s=checkpoint_s)
-    fleet = run_fleet(run_text, tmp, workers, worker_main, lambda endpoint, i: (
-        endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i])), profile=profile)
+    def worker_args(endpoint: str, i: int) -> tuple[Any, ...]:
+        return endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i])
+
+    fleet = run_fleet(run_text, tmp, workers, worker_main, worker_args, profile=profile)
     record = {"programs": sizes, **_record(workers, batch, fleet, outs)}
     if profile:
         evaluations = max(fleet.evaluations, 1)

@@ -26,7 +26,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import emit, machine, rounded
+from _common import emit, machine, rounded, save_plot
 
 HERE = Path(__file__).resolve().parent
 
@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="evaluation budget of every run (default 20000)")
     parser.add_argument("--batch", type=int, default=8,
                         help="jobs per worker request of the fleet (default 8, as shipped)")
+    parser.add_argument("--plot", action="store_true", help="save docs/img/perf_end_to_end.png")
     parser.add_argument("--fleet-arg", action="append", default=[],
                         help="extra argument for `evofleet up` (repeatable)")
     args = parser.parse_args(argv)
@@ -89,7 +90,26 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(row)
                 emit(rounded(row), args.json)
     emit(rounded(summary(rows, args.env, args.batch)), args.json)
+    if args.plot:
+        plot(rows, args.env)
     return 0
+
+
+def plot(rows: list[dict[str, Any]], env: str) -> None:
+    def draw(axes: Any) -> None:
+        for side, marker in (("evofleet", "o"), ("deap", "s")):
+            mine = [r for r in rows if r["side"] == side]
+            axes.plot([r["pair"] for r in mine], [r["wall_s"] for r in mine], marker=marker,
+                      linestyle="none", label=f"{side} (filled: solved)", fillstyle="none")
+            solved = [r for r in mine if r["solved"]]
+            axes.plot([r["pair"] for r in solved], [r["wall_s"] for r in solved],
+                      marker=marker, linestyle="none", color=axes.lines[-1].get_color())
+        axes.set_xlabel("pair (seed = first seed + pair)")
+        axes.set_ylabel("wall time of the run, s")
+        axes.set_ylim(bottom=0)
+        axes.legend(fontsize=8)
+
+    save_plot("end_to_end", draw, f"Time to a solution, 2 workers each (env {env}, 2 cores)")
 
 
 def summary(rows: list[dict[str, Any]], env: str, batch: int) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from _common import (
     machine,
     program_texts,
     rounded,
+    save_plot,
     time_calls,
 )
 from deap import gp
@@ -151,14 +152,40 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", choices=["ours", "deap"],
                         help="print a cProfile of one side to stderr instead")
     parser.add_argument("--top", type=int, default=25, help="profile lines shown")
+    parser.add_argument("--envs", nargs="+", help="several environments (overrides --env)")
+    parser.add_argument("--plot", action="store_true",
+                        help="save docs/img/perf_interpreter.png")
     args = parser.parse_args(argv)
-    world = load_env(args.env).world
     if args.profile:
-        profile(world, args.programs, args.seed, args.profile, args.top)
+        profile(load_env(args.env).world, args.programs, args.seed, args.profile, args.top)
         return 0
-    for record in measure(world, args.programs, args.repeats, args.seed):
-        emit(record, args.json)
+    records = []
+    for env in args.envs or [args.env]:
+        for record in measure(load_env(env).world, args.programs, args.repeats, args.seed):
+            emit(record, args.json)
+            records.append(record)
+    if args.plot:
+        plot([r for r in records if r["mode"] == "parsed"])
     return 0
+
+
+def plot(records: list[dict[str, Any]]) -> None:
+    def draw(axes: Any) -> None:
+        envs = [r["env"] for r in records]
+        xs = range(len(envs))
+        axes.bar([x - 0.2 for x in xs], [r["evofleet_evals_per_s"] for r in records], 0.4,
+                 label="evofleet (workers.evaluate)")
+        axes.bar([x + 0.2 for x in xs], [r["deap_evals_per_s"] for r in records], 0.4,
+                 label="DEAP peer (gp.compile + closures)")
+        for x, r in zip(xs, records, strict=True):
+            axes.annotate(f"{r['ratio']:.1f}x", (x - 0.2, r["evofleet_evals_per_s"]),
+                          ha="center", va="bottom", fontsize=8)
+        axes.set_xticks(list(xs), envs)
+        axes.set_xlabel("environment")
+        axes.set_ylabel("evaluations per second (one core)")
+        axes.legend(fontsize=8)
+
+    save_plot("interpreter", draw, "Interpreter, 1000 grow-4 programs, warm memo")
 
 
 if __name__ == "__main__":

@@ -74,6 +74,17 @@ class ProcessFleet:
             self.start("coordinator", "coordinator", "--config", str(self.run_file), "--run",
                        self.run, "--runs-dir", str(self.workdir / "runs"), "--json")
 
+    def start_memo(self) -> None:
+        """A memo store on ``<workdir>/memo.sqlite``; returns once it answers."""
+        from memo_store import wait_for_store
+
+        self.start("memo", "memo", "serve", "--db", str(self.workdir / "memo.sqlite"))
+        with open_session("client", connect=[self.endpoint]) as session:
+            wait_for_store(session, timeout_s=20.0)
+
+    def memo_worker_args(self, name: str) -> tuple[str, ...]:
+        return ("--memo", "--journal-dir", str(self.workdir / "journals" / name))
+
     def start_worker(self, name: str, *extra: str) -> None:
         record = self.workdir / f"{name}.jsonl"
         if record not in self.records:

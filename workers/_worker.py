@@ -137,6 +137,7 @@ class Worker:
         if batch.run not in self.tokens:
             self.tokens[batch.run] = self.session.liveliness().declare_token(
                 self.keys.worker(batch.run, self.config.worker_id))
+        received = time.monotonic()
         pending = {job.job_id for job in batch.jobs}
         results: list[Result] = []
         failure: EvaluationFailed | None = None
@@ -152,7 +153,7 @@ class Worker:
                 pending.discard(job.job_id)
                 self.evaluated += 1
         if results:
-            self._hand_in(batch.run, results)
+            self._hand_in(batch.run, results, received)
         if pending:
             self._release(batch.run, tuple(sorted(pending)))
         if failure is not None:
@@ -167,7 +168,7 @@ class Worker:
                              release=job_ids)
         self._get(self.keys.jobs(run), request.encode())
 
-    def _hand_in(self, run: str, results: list[Result]) -> None:
+    def _hand_in(self, run: str, results: list[Result], received: float) -> None:
         """Retry until the coordinator acknowledges (or refuses) the results."""
         payload = ResultBatch(worker=self.config.worker_id, results=tuple(results)).encode()
         key = self.keys.results(run)
@@ -175,7 +176,8 @@ class Worker:
         while not self.stop_event.is_set():
             for reply in self._get(key, payload):
                 if reply.ok is not None:
-                    self._acknowledged(run, Ack.decode(reply.ok.payload.to_bytes()))
+                    self._acknowledged(run, Ack.decode(reply.ok.payload.to_bytes()),
+                                       time.monotonic() - received)
                     return
                 if _log_error(key, reply) == "bad_request":
                     return  # retrying a refused batch cannot succeed
@@ -187,11 +189,13 @@ class Worker:
             delay = min(delay * 2, 1.0)
 
 
-    def _acknowledged(self, run: str, ack: Ack) -> None:
+    def _acknowledged(self, run: str, ack: Ack, latency_s: float) -> None:
+        """Count an acknowledgement; ``latency_s`` runs from the batch's arrival to its ack."""
         self.acknowledged += len(ack.accepted) + len(ack.duplicate) + len(ack.late)
         if self.config.record is None:
             return
-        lines = [json.dumps({"run": run, "job_id": job_id, "ack": verdict})
+        lines = [json.dumps({"run": run, "job_id": job_id, "ack": verdict,
+                             "batch_latency_s": round(latency_s, 6)})
                  for verdict, ids in (("accepted", ack.accepted), ("duplicate", ack.duplicate),
                                       ("late", ack.late)) for job_id in ids]
         with open(self.config.record, "a") as handle:
