@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -194,7 +195,6 @@ def _top(profiler: cProfile.Profile | None, lines: int = 14) -> list[str]:
 
 def wire_costs(sizes: list[int], batch: int = 32) -> list[dict[str, Any]]:
     """Per-job cost of each message step for programs of about ``size`` tokens (no zenoh)."""
-    import msgpack
     import numpy as np
 
     from coordinator import grow
@@ -217,12 +217,12 @@ def wire_costs(sizes: list[int], batch: int = 32) -> list[dict[str, Any]]:
         raw = msgpack.unpackb(result_bytes)
         steps: dict[str, Callable[[], object]] = {
             "job_batch_encode": job_batch.encode,
-            "job_batch_decode": lambda b=job_bytes: JobBatch.decode(b),
+            "job_batch_decode": partial(JobBatch.decode, job_bytes),
             "result_batch_encode": results.encode,
-            "result_batch_decode": lambda b=result_bytes: ResultBatch.decode(b),
-            "program_from_tokens": lambda ps=programs: [Program.from_tokens(p.tokens) for p in ps],
-            "msgpack_pack_results": lambda r=raw: msgpack.packb(r),
-            "msgpack_unpack_results": lambda b=result_bytes: msgpack.unpackb(b),
+            "result_batch_decode": partial(ResultBatch.decode, result_bytes),
+            "program_from_tokens": partial(_validate, [p.tokens for p in programs]),
+            "msgpack_pack_results": partial(msgpack.packb, raw),
+            "msgpack_unpack_results": partial(msgpack.unpackb, result_bytes),
         }
         record: dict[str, Any] = {"benchmark": "wire", "tokens_mean": sum(map(len, programs))
                                   / batch, "batch": batch}
@@ -231,6 +231,13 @@ def wire_costs(sizes: list[int], batch: int = 32) -> list[dict[str, Any]]:
             record[f"{name}_us_per_job"] = 1e6 * best / batch
         records.append(rounded(record))
     return records
+
+
+def _validate(programs: list[tuple[str, ...]]) -> None:
+    from schemas import Program
+
+    for tokens in programs:
+        Program.from_tokens(tokens)
 
 
 def _clock(step: Callable[[], object], number: int = 20) -> float:
