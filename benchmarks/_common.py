@@ -89,7 +89,8 @@ def program_texts(count: int, depth: int = 4, seed: int = 2026) -> list[str]:
 def machine() -> dict[str, Any]:
     """What the numbers were measured on."""
     return {"cpus": os.cpu_count(), "python": platform.python_version(),
-            "implementation": platform.python_implementation(), "platform": sys.platform}
+            "implementation": platform.python_implementation(), "platform": sys.platform,
+            "load_1min": round(os.getloadavg()[0], 2)}
 
 
 def emit(record: dict[str, Any], as_json: bool) -> None:

@@ -97,6 +97,10 @@ class CoordinatorService:
                 q.undeclare()
             alive.undeclare()
             publisher.undeclare()
+            # Threads still blocked in a zenoh receive when the interpreter exits abort the
+            # process ("exception not rethrown"): their channels are closed now, so they end.
+            for thread in threads:
+                thread.join(timeout=5.0)
             self.log.close()
         return self.summary()
 

@@ -285,6 +285,10 @@ class MemoClient:
             self.journal.add_observation(obs.to_wire())
         self._pending[obs.obs_id] = obs
         self._remember(Entry.of(obs), provisional=True)
+        if obs.hit and self._free is not None:
+            # the robot collided where the memo said free: keep sync paths off it at once
+            # (the store's entry, a tie or a majority of hits, arrives with the event)
+            self._free[self.spec.index(obs.key)] = False
         self._contact()
 
     def new_observation(self, key: Sequence[int], points: Sequence[Sequence[float]], hit: bool,

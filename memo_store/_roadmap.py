@@ -14,6 +14,12 @@ discoverer's parent as its own whenever that parent sees it along a usable segme
 Theta*). The parent chain from the goal back to the start is a chain of usable segments; a last
 pass drops every waypoint the one before it can skip. Each segment is one robot move, so the
 fewer the better.
+
+With ``enter=True`` the goal itself may be unknown: the robot is to *observe* it, so the last
+segment ends in the goal and every configuration before it on every segment is known free.
+A configuration is observed the same whichever side it is entered from, so a miss needs no
+move to the program's virtual position first: when the robot sees the goal along known-free
+configurations, the one move that observes it is all there is.
 """
 
 from __future__ import annotations
@@ -78,6 +84,9 @@ class Roadmap:
         self._steps = [(self._flat_delta(d), self._between(d)) for d in offsets]
         self._flat_patterns: dict[Config, tuple[int, ...]] = {}
         self._grid = b""
+        self._enter = -1
+        self._step_in = False
+        self._axial = frozenset(self._strides)
         self._coords = [tuple(int(v) - 1 for v in c) for c in np.ndindex(*padded)]
 
     # indices in the padded copy (a border of unknown cells around the grid) ---------------
@@ -109,29 +118,44 @@ class Roadmap:
         """True when every configuration the segment ``a -> b`` passes is known free."""
         return all(self.is_free(c) for c in segment_cells(a, b))
 
-    def plan(self, start: Sequence[int], goal: Sequence[int]) -> list[Config]:
+    def plan(self, start: Sequence[int], goal: Sequence[int], *, enter: bool = False,
+             step_in: bool = False) -> list[Config]:
         """Waypoints from ``start`` (excluded) to ``goal`` (included) joined by usable
         segments; raises :class:`NoPathError` when the known-free configurations do not join
-        them. ``start`` itself need not be known free (the robot is there)."""
+        them. ``start`` itself need not be known free (the robot is there). With ``enter``
+        the goal need not be known free either: only the last segment ends in it, and no
+        segment passes through it; with ``step_in`` too, that last segment is one servo step
+        of one joint (the robot may collide only where a program's own step would)."""
         start, goal = tuple(start), tuple(goal)
         for config in (start, goal):
             if not all(0 <= c < n for c, n in zip(config, self.shape, strict=True)):
                 raise NoPathError(f"{list(config)} is outside the grid {list(self.shape)}")
         if start == goal:
             return []
-        if not self.is_free(goal):
+        if not enter and not self.is_free(goal):
             raise NoPathError(f"the goal {list(goal)} is not known to be free")
         self._snapshot()
         s, g = self._flat(start), self._flat(goal)
-        if self._sees(s, g):
-            return [goal]
-        chain = self._search(s, g)
-        return [self._config(i) for i in self._shorten(chain)[1:]]
+        self._enter = g if enter else -1
+        self._step_in = enter and step_in
+        try:
+            if self._sees(s, g):
+                return [goal]
+            chain = self._search(s, g)
+            return [self._config(i) for i in self._shorten(chain)[1:]]
+        finally:
+            self._enter = -1
 
     def _sees(self, a: int, b: int) -> bool:
-        """The segment between flat ``a`` and ``b`` passes only known-free cells (a aside)."""
+        """The segment between flat ``a`` and ``b`` passes only known-free cells (a aside;
+        b too when it is the goal to enter)."""
         grid = self._grid
-        return all(grid[a + o] for o in self._offsets(a, b))
+        offsets = self._offsets(a, b)
+        if b == self._enter:
+            if self._step_in:
+                return abs(b - a) in self._axial
+            offsets = offsets[:-1]
+        return all(grid[a + o] for o in offsets)
 
     def _offsets(self, a: int, b: int) -> tuple[int, ...]:
         coords = self._coords
@@ -161,8 +185,10 @@ class Roadmap:
                 continue
             up = parent[here]
             if up != here and not self._sees(up, here):
+                # the goal to enter only from where its last move may start
                 up, cost[here] = min(((n, cost[n] + self._distance(where(n), where(here)))
-                                      for n in self._neighbours(here) if n in done),
+                                      for n in self._neighbours(here) if n in done
+                                      and (here != self._enter or self._sees(n, here))),
                                      key=lambda pair: pair[1])
                 parent[here] = up
             done.add(here)
@@ -181,9 +207,11 @@ class Roadmap:
                           f"{list(self._config(s))} to {list(self._config(g))}")
 
     def _neighbours(self, here: int) -> list[int]:
-        grid = self._grid
+        grid, enter = self._grid, self._enter
         return [here + delta for delta, between in self._steps
-                if grid[here + delta] and all(grid[here + c] for c in between)]
+                if (grid[here + delta] or (here + delta == enter
+                                           and (not self._step_in or abs(delta) in self._axial)))
+                and all(grid[here + c] for c in between)]
 
     @staticmethod
     def _distance(a: Config, b: Config) -> float:

@@ -3,21 +3,28 @@
 A space is one robot model in one environment at one calibration class, with simulated and
 physical observations always in different spaces. Its keys are the configurations of a grid of
 ``dof`` joints with ``positions`` servo positions each, so its capacity is finite and declared:
-``positions ** dof`` (the 3-DOF arm: 60^3 = 216,000).
+``positions ** dof`` (the 3-DOF arm: 60^3 = 216,000). Its ``tolerance`` is how far an observed
+mark may lie from what the memo holds before the observation counts as a disagreement.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 from schemas import Fields, SchemaError, is_name
 
-__all__ = ["MAX_CAPACITY", "SpaceSpec", "space_name"]
+__all__ = ["DEFAULT_TOLERANCE", "MAX_CAPACITY", "SpaceSpec", "space_name"]
 
 MAX_CAPACITY = 2**62
 """Largest grid a space may declare (keys are numbered in a 64-bit integer)."""
+DEFAULT_TOLERANCE = 10.0
+"""Default :attr:`SpaceSpec.tolerance`, px: above the noise of a robot seeing one configuration
+again (the emulated arm at noise level 1, with servo error, backlash from either side and
+centroid noise, stays within ~7 px), about a shoulder step at the hand (~9 px)."""
+MAX_TOLERANCE = 1e6
 
 
 def space_name(model: str, world: str, calibration: str, physical: bool) -> str:
@@ -45,6 +52,9 @@ class SpaceSpec:
     """Servo positions per joint; a key's values are ``0 .. positions - 1``."""
     marks: int = 4
     """Image points in an observation's effect (the arm: shoulder, elbow, wrist, hand tip)."""
+    tolerance: float = DEFAULT_TOLERANCE
+    """Farthest an observed mark may lie from the entry's mean, px, and still agree with it;
+    beyond it (or with the other hit flag) the observation is recorded as a disagreement."""
 
     def __post_init__(self) -> None:
         if not is_name(self.name):
@@ -58,6 +68,10 @@ class SpaceSpec:
             raise SchemaError("space needs 1..32 joints of 2..65536 positions")
         if not 1 <= self.marks <= 64:
             raise SchemaError("space needs 1..64 image marks per observation")
+        if (not isinstance(self.tolerance, int | float) or isinstance(self.tolerance, bool)
+                or not math.isfinite(self.tolerance)
+                or not 0.0 <= self.tolerance <= MAX_TOLERANCE):
+            raise SchemaError(f"space tolerance must be a number of px in 0..{MAX_TOLERANCE:g}")
         if self.positions ** self.dof > MAX_CAPACITY:
             raise SchemaError(f"space grid {self.positions}^{self.dof} exceeds {MAX_CAPACITY}")
 
@@ -105,7 +119,9 @@ class SpaceSpec:
                    physical=f.bool("physical"),
                    dof=f.int("dof", lo=1, hi=32),
                    positions=f.int("positions", lo=2, hi=65536),
-                   marks=f.int("marks", lo=1, hi=64))
+                   marks=f.int("marks", lo=1, hi=64),
+                   tolerance=f.float("tolerance", lo=0.0, hi=MAX_TOLERANCE,
+                                     default=DEFAULT_TOLERANCE))
         if "capacity" in f.data and f.data["capacity"] != spec.capacity:
             raise SchemaError(f"{where}: capacity {f.data['capacity']!r} does not match "
                               f"{spec.positions}^{spec.dof} = {spec.capacity}")

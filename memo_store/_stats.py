@@ -4,7 +4,8 @@ Per space and in total: lookups, hits, misses, recall (= hits / lookups), entrie
 capacity, memory_used (= entries / capacity), physical, virtual and sync moves, robot time,
 compute time, the estimated robot time without the memo (every look-up a physical move) and
 the speed-up (= estimated / actual, actual = robot time + compute time), as in Table 4 of
-seed 000. Ratios are ``None`` while their denominator is zero.
+seed 000; and the disagreements, observations that contradicted what the memo held. Ratios
+are ``None`` while their denominator is zero.
 """
 
 from __future__ import annotations
@@ -27,14 +28,14 @@ def _ratio(numerator: float, denominator: float) -> float | None:
     return numerator / denominator if denominator else None
 
 
-def _figures(counters: Counters, entries: int, observations: int,
-             capacity: int | None) -> dict[str, Any]:
+def _figures(counters: Counters, entries: int, observations: int, capacity: int | None,
+             disagreements: int) -> dict[str, Any]:
     actual = counters.robot_time_s + counters.compute_s
     return {
         "lookups": counters.lookups, "hits": counters.hits, "misses": counters.misses,
         "recall": _ratio(counters.hits, counters.lookups),
         "entries": entries, "observations": observations, "capacity": capacity,
-        "memory_used": _ratio(entries, capacity or 0),
+        "memory_used": _ratio(entries, capacity or 0), "disagreements": disagreements,
         "physical_moves": counters.physical_moves, "virtual_moves": counters.virtual_moves,
         "sync_moves": counters.sync_moves, "robot_time_s": counters.robot_time_s,
         "compute_s": counters.compute_s, "actual_time_s": actual,
@@ -51,13 +52,15 @@ def stats_body(spaces: list[SpaceTotals]) -> dict[str, Any]:
         per_space[spec.name] = {
             "model": spec.model, "world": spec.world, "calibration": spec.calibration,
             "physical": spec.physical,
-            **_figures(t.counters, t.entries, t.observations, spec.capacity)}
+            **_figures(t.counters, t.entries, t.observations, spec.capacity,
+                       t.disagreements)}
     total = Counters()
     for t in spaces:
         total = total + t.counters
     capacity = sum(t.spec.capacity for t in spaces)
     totals = {"spaces": len(spaces), **_figures(total, sum(t.entries for t in spaces),
-                                                sum(t.observations for t in spaces), capacity)}
+                                                sum(t.observations for t in spaces), capacity,
+                                                sum(t.disagreements for t in spaces))}
     return {"totals": totals, "spaces": per_space}
 
 
@@ -97,7 +100,7 @@ def _block(title: str, s: dict[str, Any]) -> list[str]:
         f"  lookups {s['lookups']}  hits {s['hits']}  misses {s['misses']}  "
         f"recall {_pct(s['recall'])}",
         f"  entries {s['entries']} of {s['capacity']}  memory used {_pct(s['memory_used'])}  "
-        f"observations {s['observations']}",
+        f"observations {s['observations']}  disagreements {s.get('disagreements', 0)}",
         f"  moves: physical {s['physical_moves']}  virtual {s['virtual_moves']}  "
         f"sync {s['sync_moves']}",
         f"  robot time {s['robot_time_s']:.1f} s  compute {s['compute_s']:.1f} s  "

@@ -12,12 +12,15 @@ Tables: ``spaces`` (spec and sizes), ``observations`` (one row per observation i
 robot, simulated or physical, time), ``entries`` (per key: running mean of the marks and the
 distance, sum of squared deviations for the spread, counts, first and last robot and time),
 ``counters`` (per space, what clients reported), ``reporters`` (the last report sequence
-number applied per client, so that a report is counted once).
+number applied per client, so that a report is counted once), ``disagreements`` (observations
+that contradicted their key's entry: another hit flag, or a mark farther than the space's
+tolerance from the mean; each is still stored and folded into the entry, never silently).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import sqlite3
 import threading
@@ -35,6 +38,7 @@ __all__ = ["SCHEMA_VERSION", "MemoStorage", "SpaceTotals"]
 
 SCHEMA_VERSION = 1
 """``PRAGMA user_version`` of databases this version writes."""
+log = logging.getLogger("memo_store")
 _COUNTER_COLUMNS = [f.name for f in fields(Counters)]
 _COUNTER_DDL = ", ".join(f"{c} {'INTEGER' if c in COUNTS else 'REAL'} NOT NULL DEFAULT 0"
                          for c in _COUNTER_COLUMNS)
@@ -59,6 +63,11 @@ CREATE TABLE IF NOT EXISTS counters (
 CREATE TABLE IF NOT EXISTS reporters (
     space TEXT NOT NULL, client TEXT NOT NULL, last_seq INTEGER NOT NULL,
     PRIMARY KEY (space, client)) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS disagreements (
+    obs_id TEXT PRIMARY KEY, space TEXT NOT NULL, key INTEGER NOT NULL, kind TEXT NOT NULL,
+    offset REAL NOT NULL, entry_hit INTEGER NOT NULL, observed_hit INTEGER NOT NULL,
+    entry_count INTEGER NOT NULL, robot TEXT NOT NULL, time REAL NOT NULL);
+CREATE INDEX IF NOT EXISTS disagreements_by_space ON disagreements (space, key);
 """
 
 
@@ -74,6 +83,8 @@ class SpaceTotals:
     """Observations stored."""
     counters: Counters
     """Sum of all clients' reports."""
+    disagreements: int = 0
+    """Observations that contradicted what the memo held for their key."""
 
 
 class MemoStorage:
@@ -182,8 +193,10 @@ class MemoStorage:
                     "SELECT entries, observations FROM spaces WHERE name = ?", (name,)).fetchone()
                 row = self._db.execute(f"SELECT {', '.join(_COUNTER_COLUMNS)} FROM counters "
                                        "WHERE space = ?", (name,)).fetchone()
+                disagreements = self._db.execute("SELECT count(*) FROM disagreements WHERE "
+                                                 "space = ?", (name,)).fetchone()[0]
                 out.append(SpaceTotals(spec=spec, entries=entries, observations=observations,
-                                       counters=_counters(row)))
+                                       counters=_counters(row), disagreements=disagreements))
         return out
 
     # writes -------------------------------------------------------------------------------
@@ -218,10 +231,13 @@ class MemoStorage:
         return accepted, duplicate
 
     def _merge(self, spec: SpaceSpec, obs: Observation) -> tuple[Entry, bool]:
-        """Fold one observation into its key's entry (Welford's running mean and M2)."""
+        """Fold one observation into its key's entry (Welford's running mean and M2), after
+        recording it as a disagreement if it contradicts the entry."""
         index = spec.index(obs.key)
         row = self._db.execute("SELECT * FROM entries WHERE space = ? AND key = ?",
                                (spec.name, index)).fetchone()
+        if row is not None:
+            self._check_agreement(spec, obs, _entry(spec, row))
         if row is None:
             values = (spec.name, index, json.dumps(obs.points), 0.0, obs.distance, 1,
                       int(obs.hit), int(obs.see), obs.robot, obs.time, obs.robot, obs.time)
@@ -246,6 +262,40 @@ class MemoStorage:
                          "hits = ?, sees = ?, last_robot = ?, last_time = ? WHERE space = ? "
                          "AND key = ?", (*values[2:8], *last, spec.name, index))
         return _entry(spec, values), False
+
+    def _check_agreement(self, spec: SpaceSpec, obs: Observation, entry: Entry) -> None:
+        offset = max(math.dist(seen, mean) for seen, mean in zip(obs.points, entry.points,
+                                                                strict=True))
+        kinds = [kind for kind, differs in (("hit", obs.hit != entry.hit),
+                                            ("marks", offset > spec.tolerance)) if differs]
+        if not kinds:
+            return
+        log.warning("space %s key %s: observation %s of robot %s disagrees with the memo (%s; "
+                    "marks up to %.1f px off the mean of %d, tolerance %.1f px)", spec.name,
+                    list(obs.key), obs.obs_id, obs.robot, " and ".join(kinds), offset,
+                    entry.count, spec.tolerance)
+        self._db.execute("INSERT OR IGNORE INTO disagreements VALUES (?, ?, ?, ?, ?, ?, ?, ?, "
+                         "?, ?)", (obs.obs_id, spec.name, spec.index(obs.key), "+".join(kinds),
+                                   offset, int(entry.hit), int(obs.hit), entry.count,
+                                   obs.robot, obs.time))
+
+    def disagreements_of(self, space: str) -> list[dict[str, Any]]:
+        """Every recorded disagreement of a space, oldest first: ``obs_id``, ``key`` (the
+        configuration), ``kind`` (``hit``, ``marks`` or ``hit+marks``), ``offset`` (farthest
+        mark from the entry's mean, px), ``entry_hit``, ``observed_hit``, ``entry_count``
+        (observations of the key before this one), ``robot``, ``time``."""
+        spec = self.spec(space)
+        with self._lock:
+            cursor = self._db.execute("SELECT * FROM disagreements WHERE space = ? ORDER BY "
+                                      "time, obs_id", (space,))
+            names = [d[0] for d in cursor.description]
+            rows = [dict(zip(names, row, strict=True)) for row in cursor.fetchall()]
+        for row in rows:
+            row["key"] = spec.key(row["key"])
+            row["entry_hit"], row["observed_hit"] = bool(row["entry_hit"]), bool(
+                row["observed_hit"])
+            del row["space"]
+        return rows
 
     def report(self, space: str, client: str, seq: int, counters: Counters) -> bool:
         """Add a client's increments once per sequence number; True when seen before."""

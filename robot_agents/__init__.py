@@ -39,6 +39,7 @@ from ._world import (
 )
 
 __all__ = [
+    "AGENT_DRIVERS",
     "BOARD_PATTERN",
     "DEFAULT_LINKS",
     "EMULATED_DEVICES",
@@ -47,6 +48,7 @@ __all__ = [
     "SOLUTION_PX",
     "SSC32",
     "STEP_DEGREES",
+    "AgentArm",
     "ArmGeometry",
     "ArmObservation",
     "ArmRobot",
@@ -97,6 +99,8 @@ __all__ = [
     "WorldFileError",
     "analyse_cspace",
     "calibrate_camera",
+    "calibrate_from",
+    "camera_source",
     "collect_board_views",
     "config_index",
     "effector_distances",
@@ -106,10 +110,14 @@ __all__ = [
     "greedy_rollout",
     "index_config",
     "joint_marks",
+    "load_or_calibrate",
+    "load_servo_map",
     "load_world",
     "neighbours",
+    "open_driver",
     "parse_world",
     "reachable_configurations",
+    "same_workspace",
     "shortest_free_path",
     "solutions",
 ]
@@ -117,6 +125,14 @@ __all__ = [
 # Hardware, cameras and vision load OpenCV and pyserial: imported on first use, so that the
 # simulated robots stay light.
 _LAZY = {
+    "AGENT_DRIVERS": "._agent",
+    "AgentArm": "._agent",
+    "calibrate_from": "._agent",
+    "camera_source": "._agent",
+    "load_or_calibrate": "._agent",
+    "load_servo_map": "._agent",
+    "open_driver": "._agent",
+    "same_workspace": "._agent",
     "BOARD_PATTERN": "._calibration",
     "CameraCalibration": "._calibration",
     "calibrate_camera": "._calibration",
@@ -155,6 +171,16 @@ _LAZY = {
 }
 
 if TYPE_CHECKING:
+    from ._agent import (
+        AGENT_DRIVERS,
+        AgentArm,
+        calibrate_from,
+        camera_source,
+        load_or_calibrate,
+        load_servo_map,
+        open_driver,
+        same_workspace,
+    )
     from ._calibration import (
         BOARD_PATTERN,
         CameraCalibration,

@@ -278,6 +278,14 @@ class EmulatedRig:
         self.bank = ServoBank(bank_channels, self.clock, on_target=self._on_target,
                               lock=self._lock)
 
+    def reseed(self, seed: int) -> None:
+        """Draw the motion and frame noise from ``seed`` from now on, keeping the fixed errors
+        (link lengths, servo offsets, light): the same arm on another run."""
+        motion, frames = (np.random.default_rng(s)
+                          for s in np.random.SeedSequence([seed, 0x5EED]).spawn(2))
+        with self._lock:
+            self._motion_rng, self._frame_rng = motion, frames
+
     # -- the servos -------------------------------------------------------------------------
 
     def _on_target(self, channel: int, here_us: float, target_us: float) -> None:

@@ -126,9 +126,9 @@ class Maestro(SerialServoDriver):
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
                  write_timeout_s: float = 0.5, dry: bool = False,
-                 device: int | None = None) -> None:
+                 device: int | None = None, exclusive: bool = False) -> None:
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
-                         write_timeout_s=write_timeout_s, dry=dry)
+                         write_timeout_s=write_timeout_s, dry=dry, exclusive=exclusive)
         self.device = device
         self._dry_quarters = [0] * len(self.servo_map.joints)  # no pulses yet
 

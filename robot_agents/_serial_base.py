@@ -191,13 +191,16 @@ class SerialServoDriver(ServoDriver):
 
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
-                 write_timeout_s: float = 0.5, dry: bool = False) -> None:
+                 write_timeout_s: float = 0.5, dry: bool = False,
+                 exclusive: bool = False) -> None:
         super().__init__(servo_map or ServoMap.default())
         if port is None and not dry:
             raise ValueError(f"{self.name}: give a serial port (e.g. /dev/ttyUSB0) or dry=True")
         self.port_name = port or "(dry)"
         self.dry = dry
         self.read_timeout_s = read_timeout_s
+        self.exclusive = exclusive
+        """The port is locked (flock) so that no other process opening it exclusively can."""
         self.history: deque[bytes] = deque(maxlen=256)
         """The most recent commands written (or, dry, logged), oldest first."""
         self._serial: Any = None
@@ -212,8 +215,13 @@ class SerialServoDriver(ServoDriver):
         failures: tuple[type[BaseException], ...] = (*port_errors(), ValueError)
         try:
             link = serial.serial_for_url(port, baudrate=baudrate, timeout=read_timeout_s,
-                                         write_timeout=write_timeout_s)
+                                         write_timeout=write_timeout_s,
+                                         exclusive=self.exclusive or None)
         except failures as exc:
+            if self.exclusive and "exclusively lock" in str(exc):
+                raise RobotIOError(f"{self.name}: serial port {port!r} is held by another "
+                                   "process (another evofleet agent drives this robot?); stop "
+                                   "that one first: only one agent may drive a robot") from exc
             raise RobotIOError(f"{self.name}: cannot open serial port {port!r}: {exc}. Check "
                                "the device path, that it is plugged in, and that you may "
                                "access it (group dialout)") from exc

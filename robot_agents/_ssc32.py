@@ -61,9 +61,9 @@ class SSC32(SerialServoDriver):
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
                  write_timeout_s: float = 0.5, dry: bool = False,
-                 stop_command: bool = True) -> None:
+                 stop_command: bool = True, exclusive: bool = False) -> None:
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
-                         write_timeout_s=write_timeout_s, dry=dry)
+                         write_timeout_s=write_timeout_s, dry=dry, exclusive=exclusive)
         self.stop_command = stop_command
         self._dry_pulses: tuple[float, ...] = (0.0,) * len(self.servo_map.joints)  # no pulses yet
 

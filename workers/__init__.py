@@ -3,7 +3,7 @@
 from ._backends import Backend, MemoBackend, RobotFactory, SimBackend
 from ._clock import RobotClock
 from ._errors import EvaluationFailed, WorkerError
-from ._memo_source import EvaluationMemo, MemoSource, memo_space_for
+from ._memo_source import MEMO_ENTRIES, EvaluationMemo, MemoSource, memo_space_for
 from ._reaching import (
     ON_TARGET_PX,
     SUCCESS_PX,
@@ -18,6 +18,7 @@ from ._reaching import (
 from ._worker import Worker, WorkerConfig, default_worker_id
 
 __all__ = [
+    "MEMO_ENTRIES",
     "ON_TARGET_PX",
     "SUCCESS_PX",
     "ArmBody",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -9,14 +11,17 @@ from pathlib import Path
 from typing import Any
 
 from memo_store import MemoClient
-from robot_agents import ArmGeometry, ArmRobot, World, parse_world
+from robot_agents import ArmGeometry, ArmRobot, RobotIOError, VisionError, World, parse_world
 from schemas import Job, JobBatch, Keys, Program, Result
 
 from ._clock import RobotClock
+from ._errors import EvaluationFailed
 from ._memo_source import MemoSource, memo_space_for
 from ._reaching import GeometrySource, evaluate
 
 __all__ = ["Backend", "MemoBackend", "RobotFactory", "SimBackend"]
+
+log = logging.getLogger("evofleet.worker")
 
 
 class Backend(ABC):
@@ -73,15 +78,24 @@ class MemoBackend(Backend):
 
     One robot, memo client and source per world; the client journals observations not yet
     acknowledged under ``journal_dir`` so a restarted worker replays them exactly once.
+    ``space`` names the memo space instead of :func:`memo_space_for`: robots given the same
+    name share it (the operator vouches that their observations are interchangeable).
+
+    When the robot fails underneath (:class:`robot_agents.RobotIOError`, or frames the vision
+    cannot read even after its retries) the servos are stopped, the evaluation is discarded
+    (nothing of it reaches the memo) and :class:`EvaluationFailed` hands the job back.
     """
 
     def __init__(self, session: Any, robot_factory: RobotFactory, *, keys: Keys | None = None,
-                 journal_dir: Path | None = None, clock: RobotClock | None = None) -> None:
+                 journal_dir: Path | None = None, clock: RobotClock | None = None,
+                 space: str | None = None) -> None:
         self.session = session
         self.robot_factory = robot_factory
         self.keys = keys or Keys()
         self.journal_dir = journal_dir
         self.clock = clock or RobotClock()
+        self.space_override = space
+        """Memo space name given by the operator, or None for the derived one."""
         self._bound: dict[str, _Bound] = {}
 
     def bind(self, batch: JobBatch) -> _Bound:
@@ -89,6 +103,10 @@ class MemoBackend(Backend):
         if bound is None:
             robot = self.robot_factory(parse_world(batch.world, name=batch.env, path=batch.env))
             spec = memo_space_for(robot)
+            if self.space_override:
+                # the calibration class becomes the operator's: robots sharing the name agree
+                spec = dataclasses.replace(spec, name=self.space_override,
+                                           calibration=self.space_override)
             journal = self.journal_dir / f"{spec.name}.journal" if self.journal_dir else None
             client = MemoClient(self.session, spec, keys=self.keys, journal=journal)
             bound = _Bound(robot, client, MemoSource(robot, client, self.clock))
@@ -99,13 +117,35 @@ class MemoBackend(Backend):
     def evaluate(self, batch: JobBatch, job: Job) -> Result:
         started = time.perf_counter()
         bound = self.bind(batch)
-        outcome = evaluate(Program.from_tokens(job.program), bound.source,
-                           bound.robot.world.start, batch.budget)
+        try:
+            outcome = evaluate(Program.from_tokens(job.program), bound.source,
+                               bound.robot.world.start, batch.budget)
+        except (RobotIOError, VisionError) as exc:
+            raise self._failed(bound, job, exc) from exc
+        except BaseException:
+            bound.robot.stop()
+            bound.source.abort_evaluation()
+            raise
         memo = bound.source.end_evaluation()
         robot_s = memo.robot_time_s if memo is not None else 0.0
         return Result(job_id=job.job_id, program=job.program, fitness=outcome.fitness,
                       distance=outcome.distance, moves=outcome.moves, solved=outcome.solved,
                       eval_s=time.perf_counter() - started, robot_s=robot_s)
+
+    def sources(self) -> list[MemoSource]:
+        """The motion source of each world bound so far (their counters and history)."""
+        return [bound.source for bound in self._bound.values()]
+
+    def _failed(self, bound: _Bound, job: Job, exc: Exception) -> EvaluationFailed:
+        """Stop the robot, discard the evaluation; the failure that gives the job back."""
+        bound.robot.stop()
+        discarded = bound.source.abort_evaluation()
+        moves = discarded.physical_moves + discarded.sync_moves if discarded else 0
+        robot = bound.robot.describe().robot_id
+        log.error("robot %s failed during job %s; servos told to stop, %d move(s) of the job "
+                  "discarded: %s", robot, job.job_id, moves, exc)
+        return EvaluationFailed(f"robot {robot} failed during job {job.job_id} (servos told to "
+                                f"stop, nothing of the job written to the memo): {exc}")
 
     def close(self) -> None:
         """Hand every count and observation to the store, then release robots."""

@@ -3,10 +3,17 @@
 :class:`MemoSource` is a :class:`workers.MotionSource` around any :class:`robot_agents.ArmRobot`
 (on-line, a simulator counts as the robot). Every requested effect (each evaluation's start and
 each move) is one look-up in the memo. A hit returns the remembered observation and the robot
-stays where it is. A miss needs the robot where the program virtually is: it gets there by
-position-controlled sync moves along straight joint-space segments through configurations the
-memo knows to be free (:class:`memo_store.Roadmap`), never by a blind jump, then makes the one
-physical move and the observation goes to the memo for every robot of the space.
+stays where it is. A miss needs the robot in the configuration the memo does not know: it gets
+next to it by position-controlled sync moves along straight joint-space segments through
+configurations the memo knows to be free (:class:`memo_store.Roadmap`), never by a blind jump,
+then makes the one physical move into it (see ``MEMO_ENTRIES``), and the observation goes to
+the memo for every robot of the space.
+
+The observations of one evaluation are staged and handed to the client only when the evaluation
+ends normally (:meth:`MemoSource.end_evaluation`, or the next ``begin``); until then they answer
+the evaluation's own look-ups and mark the configurations it found free for its sync moves.
+:meth:`MemoSource.abort_evaluation` discards them with the evaluation's counts, so a job whose
+robot failed leaves nothing in the memo (its observations are then lost, like the job).
 """
 
 from __future__ import annotations
@@ -17,14 +24,36 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from memo_store import Counters, Entry, MemoClient, MemoError, NoPathError, Roadmap, SpaceSpec
+import numpy as np
+
+from memo_store import (
+    Counters,
+    Entry,
+    MemoClient,
+    MemoError,
+    NoPathError,
+    Observation,
+    Roadmap,
+    SpaceSpec,
+)
 from memo_store import space_name as _space_name
 from robot_agents import ArmObservation, ArmRobot, Config, RobotStateError
 from schemas import TransportError
 
 from ._clock import RobotClock
 
-__all__ = ["EvaluationMemo", "MemoSource", "memo_space_for"]
+__all__ = ["MEMO_ENTRIES", "EvaluationMemo", "MemoSource", "memo_space_for"]
+
+MEMO_ENTRIES = ("step", "line")
+"""How the physical move of a miss enters the configuration the memo does not know.
+
+``step``: one servo step of one joint from a known-free neighbour (the program's own position
+or another one nearer the robot), so the robot can collide only where a program's own step
+would. ``line``: a straight joint-space move from wherever the robot sees the configuration
+along known-free ones; the move meets an obstacle, if any, inside the unknown configuration's
+own cell, but at the speed of the whole move. A configuration's observation does not depend on
+where it was entered from, so neither needs the robot at the program's virtual position first.
+"""
 
 
 def memo_space_for(robot: ArmRobot) -> SpaceSpec:
@@ -74,6 +103,26 @@ class _Tally:
     waited_at_start: float = 0.0
 
 
+class _Staged:
+    """The running evaluation's observations, not yet handed to the client."""
+
+    def __init__(self) -> None:
+        self.observations: list[Observation] = []
+        self.effects: dict[Config, ArmObservation] = {}
+        self.free: set[Config] = set()
+
+    def add(self, obs: ArmObservation, observation: Observation) -> None:
+        self.observations.append(observation)
+        # the first observation of a configuration is its effect, as in the client's cache
+        if self.effects.setdefault(obs.config, obs) is obs and not obs.hit:
+            self.free.add(obs.config)
+
+    def clear(self) -> None:
+        self.observations.clear()
+        self.effects.clear()
+        self.free.clear()
+
+
 class MemoSource:
     """A motion source that asks the memo first and moves ``robot`` only on a miss.
 
@@ -84,7 +133,9 @@ class MemoSource:
 
     def __init__(self, robot: ArmRobot, client: MemoClient, clock: RobotClock | None = None,
                  *, record_sync: bool = True, max_replans: int = 3, report_every: int = 1,
-                 history: int = 100_000) -> None:
+                 history: int = 100_000, entry: str = "step") -> None:
+        if entry not in MEMO_ENTRIES:
+            raise ValueError(f"entry is {entry!r}; use one of {', '.join(MEMO_ENTRIES)}")
         self.robot = robot
         self.client = client
         self.clock = clock or RobotClock()
@@ -94,6 +145,8 @@ class MemoSource:
         """Plans tried again when the robot did not arrive where a sync move should take it."""
         self.report_every = report_every
         """Report the counts to the store after this many evaluations (and on flush)."""
+        self.entry = entry
+        """How a miss's physical move enters the unknown configuration (see ``MEMO_ENTRIES``)."""
         self.info = robot.describe()
         if self.info.physical != client.spec.physical:
             kinds = ("simulated", "physical")
@@ -110,6 +163,12 @@ class MemoSource:
         self._extra_compute = 0.0
         self._tally: _Tally | None = None
         self._finished = 0
+        self._staged = _Staged()
+        self._known_free: np.ndarray | None = None
+        self.aborted = 0
+        """Evaluations discarded by :meth:`abort_evaluation`."""
+        self.discarded_observations = 0
+        """Observations of discarded evaluations, never handed to the memo."""
 
     # the MotionSource protocol ------------------------------------------------------------
 
@@ -134,11 +193,15 @@ class MemoSource:
         return self._summary(self._tally)
 
     def end_evaluation(self) -> EvaluationMemo | None:
-        """Close the running evaluation, hand its counts to the client; None if none ran."""
+        """Close the running evaluation, hand its observations and counts to the client;
+        None if none ran."""
         tally = self._tally
         if tally is None:
             return None
         self._tally = None
+        for observation in self._staged.observations:
+            self.client.record(observation)
+        self._staged.clear()
         summary = self._summary(tally)
         delta = Counters(lookups=tally.lookups, hits=tally.hits, misses=tally.misses,
                          physical_moves=tally.physical_moves, virtual_moves=tally.hits,
@@ -154,6 +217,20 @@ class MemoSource:
         if self._finished % self.report_every == 0:
             self.client.flush(retry=False)
         return summary
+
+    def abort_evaluation(self) -> EvaluationMemo | None:
+        """Discard the running evaluation (its robot failed): none of its observations reach
+        the memo and none of its counts are reported. Returns what was discarded, or None if
+        no evaluation ran."""
+        tally = self._tally
+        if tally is None:
+            return None
+        self._tally = None
+        self.aborted += 1
+        self.discarded_observations += len(self._staged.observations)
+        self._staged.clear()
+        self._extra_compute = 0.0
+        return self._summary(tally)
 
     def add_compute_time(self, seconds: float) -> None:
         """Count wall time spent for the robot's evaluations outside this source (breeding,
@@ -180,7 +257,14 @@ class MemoSource:
         assert tally is not None
         tally.lookups += 1
         tally.estimated_s += self.clock.move_s
-        entry = self.client.get(target)
+        entry = self.client.peek(target)
+        staged = self._staged.effects.get(target) if entry is None else None
+        if staged is not None:  # observed earlier in this evaluation
+            tally.hits += 1
+            tally.last = time.monotonic()
+            return staged
+        if entry is None:
+            entry = self.client.get(target)
         if entry is not None:
             tally.hits += 1
             tally.last = time.monotonic()
@@ -192,8 +276,9 @@ class MemoSource:
         return obs
 
     def _step(self, current: Config, target: Config) -> ArmObservation:
-        self._sync_to(current)
-        return self.robot.move_to(target)
+        # an observation depends on the configuration alone: the robot need not be at
+        # ``current`` first, only enter ``target`` along known-free configurations
+        return self._observe_at(target)
 
     def _reach_start(self, start: Config) -> ArmObservation:
         here = self._position()
@@ -205,27 +290,13 @@ class MemoSource:
             here = obs.config
         if here == start:
             return self.robot.sense()
-        self._sync_to(self._entrance(start))
-        return self.robot.move_to(start)
+        return self._observe_at(start)
 
-    def _entrance(self, goal: Config) -> Config:
-        """A known-free configuration one joint step from ``goal``, nearest the robot."""
-        roadmap = self._map()
-        here = self._position()
-        candidates: list[Config] = []
-        for joint in range(len(goal)):
-            for step in (-1, 1):
-                near = list(goal)
-                near[joint] += step
-                if roadmap.is_free(near):
-                    candidates.append((near[0], near[1], near[2]))
-        if not candidates:
-            raise NoPathError(f"the memo knows no free configuration next to {list(goal)}; "
-                              "reset the robot there by hand")
-        if here is None:
-            return candidates[0]
-        return min(candidates, key=lambda c: sum(abs(a - b) for a, b in zip(c, here,
-                                                                              strict=True)))
+    def _observe_at(self, goal: Config) -> ArmObservation:
+        """Move the robot into the unknown ``goal`` and observe it: sync moves to where the
+        :attr:`entry` move into ``goal`` can start, then that move."""
+        self._sync_to(goal, enter=True)
+        return self.robot.move_to(goal)
 
     # moving the robot -----------------------------------------------------------------------
 
@@ -236,14 +307,25 @@ class MemoSource:
             return None
 
     def _map(self) -> Roadmap:
-        if self._roadmap is None:
-            self._roadmap = Roadmap(self.client.free_grid())
+        """The roadmap over what the memo knows free and what this evaluation found free."""
+        known = self.client.free_grid()  # applies the events received since
+        if self._known_free is None:
+            self._known_free = known.copy()
         else:
-            self.client.free_grid()  # applies the events received since
+            np.copyto(self._known_free, known)
+        for config in self._staged.free:
+            self._known_free[config] = True
+        for config, obs in self._staged.effects.items():
+            if obs.hit:  # found colliding in this evaluation, whatever the memo says
+                self._known_free[config] = False
+        if self._roadmap is None:
+            self._roadmap = Roadmap(self._known_free)
         return self._roadmap
 
-    def _sync_to(self, goal: Config) -> None:
-        """Bring the robot to ``goal`` by sync moves through known-free configurations."""
+    def _sync_to(self, goal: Config, *, enter: bool = False) -> None:
+        """Bring the robot to ``goal`` by sync moves through known-free configurations; with
+        ``enter`` (``goal`` unknown) to where the last move of the plan, into ``goal``, starts.
+        """
         refreshed = False
         # a reset and a refresh of the cache may each take a turn besides the replans
         for _ in range(self.max_replans + 3):
@@ -254,18 +336,21 @@ class MemoSource:
             if here == goal:
                 return
             try:
-                path = self._map().plan(here, goal)
+                path = self._map().plan(here, goal, enter=enter,
+                                        step_in=self.entry == "step")
             except NoPathError:
                 if refreshed:
                     raise
                 self._refresh()
                 refreshed = True
                 continue
-            for w in path:
+            for w in path[:-1] if enter else path:
                 waypoint = (w[0], w[1], w[2])
                 obs = self._sync(self.robot.move_to(waypoint))
                 if obs.hit or self._position() != waypoint:
                     break  # the robot did not get there: plan again from where it is
+            else:
+                return
         raise NoPathError(f"robot {self.info.robot_id} could not reach {list(goal)} from "
                           f"{self._position()}: the robot did not arrive where planned "
                           f"{self.max_replans + 1} times")
@@ -294,7 +379,8 @@ class MemoSource:
         self._record(obs)
 
     def _record(self, obs: ArmObservation) -> None:
-        self.client.record(self.client.new_observation(
+        """Stage ``obs``: it reaches the memo when the evaluation ends normally."""
+        self._staged.add(obs, self.client.new_observation(
             key=obs.config, points=obs.points, hit=obs.hit, see=obs.see, distance=obs.distance,
             robot=self.info.robot_id, physical=self.info.physical))
 
