@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import (
     RUN_FILE,
     FleetRun,
+    apply_proposed_fixes,
     emit,
     machine,
     percentile,
@@ -91,8 +92,11 @@ class TimedSession:
         return replies
 
 
-def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str) -> None:
+def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str,
+                what_if: bool = False) -> None:
     """A spawned worker process: serve until the run is over, then write its round trips."""
+    if what_if:
+        apply_proposed_fixes()
     with open_session("client", connect=[endpoint]) as session:
         timed = TimedSession(session)
         Worker(timed, InstantBackend(sign),  # type: ignore[arg-type]
@@ -112,16 +116,17 @@ def round_trips(queries: list[tuple[str, float, int]]) -> list[tuple[float, floa
 
 
 def measure(workers: int, batch: int, jobs: int, population: int, env: str,
-            checkpoint_s: float, profile: bool, sizes: str, tmp: Path) -> dict[str, Any]:
+            checkpoint_s: float, profile: bool, sizes: str, tmp: Path,
+            what_if: bool = False) -> dict[str, Any]:
     tag = f"w{workers}-b{batch}-{sizes}"
     outs = [tmp / f"{tag}-{i}.json" for i in range(workers)]
     run_text = RUN_FILE.format(env=env, seed=11, population=population, jobs=jobs,
                                max_batch=max(batch, 1), checkpoint_s=checkpoint_s)
     def worker_args(endpoint: str, i: int) -> tuple[Any, ...]:
-        return endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i])
+        return endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i]), what_if
 
     fleet = run_fleet(run_text, tmp, workers, worker_main, worker_args, profile=profile)
-    record = {"programs": sizes, **_record(workers, batch, fleet, outs)}
+    record = {"programs": sizes, "what_if": what_if, **_record(workers, batch, fleet, outs)}
     if profile:
         evaluations = max(fleet.evaluations, 1)
         record.update(_breakdown(fleet.jobs.profiler, JOBS_PARTS, evaluations))
@@ -264,14 +269,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plot", action="store_true", help="save docs/img/perf_dispatch.png")
     parser.add_argument("--wire-sizes", type=int, nargs="*", default=[10, 50, 150],
                         help="program sizes of the message cost table (tokens; none: skip)")
+    parser.add_argument("--what-if", action="store_true",
+                        help="apply the fixes proposed in docs/performance.md at run time")
     args = parser.parse_args(argv)
+    if args.what_if:
+        apply_proposed_fixes()
     for record in wire_costs(args.wire_sizes):
+        record["what_if"] = args.what_if
         emit(record, args.json)
     records = []
     with tempfile.TemporaryDirectory(prefix="evofleet-dispatch-") as tmp:
         for sizes, workers, batch in itertools.product(args.programs, args.workers, args.batch):
             record = measure(workers, batch, args.jobs, args.population, args.env,
-                             args.checkpoint_s, args.profile, sizes, Path(tmp))
+                             args.checkpoint_s, args.profile, sizes, Path(tmp), args.what_if)
             profile = record.pop("profile", None)
             emit(record, args.json)
             records.append(record)

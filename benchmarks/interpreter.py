@@ -183,7 +183,8 @@ def plot(records: list[dict[str, Any]]) -> None:
         axes.set_xticks(list(xs), envs)
         axes.set_xlabel("environment")
         axes.set_ylabel("evaluations per second (one core)")
-        axes.legend(fontsize=8)
+        axes.set_ylim(top=1.3 * max(r["evofleet_evals_per_s"] for r in records))
+        axes.legend(fontsize=8, ncol=2, loc="upper left")
 
     save_plot("interpreter", draw, "Interpreter, 1000 grow-4 programs, warm memo")
 

@@ -199,8 +199,10 @@ def _serve(args: argparse.Namespace, session: Any, agent_id: str, arm: Any) -> i
         evaluated = worker.run()
     finally:
         arm.stop()
+        sources, space = backend.sources(), backend.space
         _close(backend)
-    summary = _summary(agent_id, arm, backend, evaluated, worker.failed, signalled.is_set())
+    summary = _summary(agent_id, space, arm, sources, evaluated, worker.failed,
+                       signalled.is_set())
     if args.json:
         print(json.dumps(summary), flush=True)
     if worker.failed and not signalled.is_set():
@@ -223,12 +225,11 @@ def _close(backend: Any) -> None:
         log.warning("memo store unreachable at exit, observations kept in the journal: %s", exc)
 
 
-def _summary(agent_id: str, arm: Any, backend: Any, evaluated: int, failed: str | None,
-             signalled: bool) -> dict[str, Any]:
-    sources = backend.sources()
+def _summary(agent_id: str, space: str, arm: Any, sources: list[Any], evaluated: int,
+             failed: str | None, signalled: bool) -> dict[str, Any]:
     totals = [s.totals for s in sources]
     return {
-        "agent": agent_id, "space": backend.space, "evaluations": evaluated,
+        "agent": agent_id, "space": space, "evaluations": evaluated,
         "physical_moves": sum(t.physical_moves for t in totals),
         "sync_moves": sum(t.sync_moves for t in totals),
         "lookups": sum(t.lookups for t in totals), "hits": sum(t.hits for t in totals),

@@ -141,6 +141,14 @@ def _worker_parser(subparsers: Any) -> None:
                       help="robot time of one physical or sync move, s (default 1)")
     memo.add_argument("--real-time", action="store_true",
                       help="really wait for the robot time of each move")
+    memo.add_argument("--memo-space", metavar="NAME",
+                      help="memo space name (default: derived from the robot, its world and "
+                      "calibration); robots given the same name share their observations")
+    memo.add_argument("--memo-entry", choices=["step", "line"], default="step",
+                      help="how a miss's physical move enters the unknown configuration: "
+                      "'step', one servo step of one joint from a known-free neighbour "
+                      "(default), or 'line', a straight move from wherever the robot sees it "
+                      "along known-free configurations (fewer sync moves)")
     memo.add_argument("--journal-dir", type=Path, default=Path("journals"),
                       help="where unacknowledged observations are journalled (default "
                       "./journals)")
@@ -183,7 +191,7 @@ def _backend(args: argparse.Namespace, session: Any, worker_id: str) -> Any:
     clock = RobotClock(move_s=args.move_s, real_time=args.real_time)
     return MemoBackend(session, lambda world: SimArm(world, robot_id=f"sim-{worker_id}"),
                        keys=keys_of(args), journal_dir=args.journal_dir / worker_id,
-                       clock=clock)
+                       clock=clock, space=args.memo_space, entry=args.memo_entry)
 
 
 # ------------------------------------------------------------------ status

@@ -33,6 +33,12 @@ def register_up(subparsers: Any) -> None:
                    "time); the summary gains a 'memo' object")
     p.add_argument("--move-s", type=float, default=1.0,
                    help="with --online: robot time of one physical or sync move, s")
+    p.add_argument("--memo-entry", choices=["step", "line"], default="step",
+                   help="with --online: how a miss's physical move enters the unknown "
+                   "configuration (see `evofleet worker --help`)")
+    p.add_argument("--memo-per-worker", action="store_true",
+                   help="with --online: each worker its own memo space (named after the "
+                   "worker) instead of one shared by all, to measure what sharing buys")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
     p.add_argument("--prefix", default="evofleet", help="key expression prefix")
@@ -158,14 +164,16 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
     memo_argv: list[str] = []
     if args.online:
         fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")])
-        memo_argv = ["--memo", "--move-s", str(args.move_s),
+        memo_argv = ["--memo", "--move-s", str(args.move_s), "--memo-entry", args.memo_entry,
                      "--journal-dir", str(run_dir / "journals")]
         _wait_for_memo(endpoint, args.prefix)
     coordinator = fleet.start("coordinator", _coordinator_argv(args, config))
     for index in range(args.workers):
+        worker_id = f"{config.run[:40]}-w{index}"
+        own = ["--memo-space", worker_id] if args.online and args.memo_per_worker else []
         fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
-                                        "--id", f"{config.run[:40]}-w{index}",
-                                        "--batch", str(args.batch), *memo_argv])
+                                        "--id", worker_id, "--batch", str(args.batch),
+                                        *memo_argv, *own])
     progress = _Progress(enabled=not args.quiet)
     with _session(endpoint) as session:
         from schemas import Keys, Status

@@ -20,6 +20,7 @@ after ``retry_s``.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import logging
 import time
@@ -280,16 +281,29 @@ class MemoClient:
             kind = "physical" if self.spec.physical else "simulated"
             raise MemoError(f"space {self.spec.name!r} holds only {kind} observations; robot "
                             f"{obs.robot} belongs in a space of its own kind")
-        self.spec.check_key(list(obs.key), "observation")
+        try:  # what the store would refuse is never journaled or cached
+            Observation.from_wire(obs.to_wire(), self.spec, f"observation {obs.obs_id}")
+        except SchemaError as exc:
+            raise MemoError(f"robot {obs.robot} made an invalid observation, not recorded: "
+                            f"{exc.reason}") from exc
         if self.journal is not None:
             self.journal.add_observation(obs.to_wire())
         self._pending[obs.obs_id] = obs
-        self._remember(Entry.of(obs), provisional=True)
-        if obs.hit and self._free is not None:
-            # the robot collided where the memo said free: keep sync paths off it at once
-            # (the store's entry, a tie or a majority of hits, arrives with the event)
-            self._free[self.spec.index(obs.key)] = False
+        known = self._cache.get(self.spec.index(obs.key))
+        if known is not None and known.hit != obs.hit:
+            self._fold_flag(known, obs)
+        else:
+            self._remember(Entry.of(obs), provisional=True)
         self._contact()
+
+    def _fold_flag(self, known: Entry, obs: Observation) -> None:
+        """Count an observation that contradicts the cached hit flag as the store will (a tie
+        is a collision), so that a robot that collided where the memo said free keeps its
+        sync paths off that configuration at once, and an event older than the observation
+        cannot undo that."""
+        hits, count = known.hits + int(obs.hit), known.count + 1
+        self._remember(dataclasses.replace(known, hits=hits, count=count,
+                                           hit=2 * hits >= count))
 
     def new_observation(self, key: Sequence[int], points: Sequence[Sequence[float]], hit: bool,
                         see: bool, distance: float, robot: str, physical: bool) -> Observation:

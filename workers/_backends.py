@@ -80,6 +80,8 @@ class MemoBackend(Backend):
     acknowledged under ``journal_dir`` so a restarted worker replays them exactly once.
     ``space`` names the memo space instead of :func:`memo_space_for`: robots given the same
     name share it (the operator vouches that their observations are interchangeable).
+    ``entry`` is how a miss's physical move enters the unknown configuration
+    (:data:`workers.MEMO_ENTRIES`).
 
     When the robot fails underneath (:class:`robot_agents.RobotIOError`, or frames the vision
     cannot read even after its retries) the servos are stopped, the evaluation is discarded
@@ -88,7 +90,7 @@ class MemoBackend(Backend):
 
     def __init__(self, session: Any, robot_factory: RobotFactory, *, keys: Keys | None = None,
                  journal_dir: Path | None = None, clock: RobotClock | None = None,
-                 space: str | None = None) -> None:
+                 space: str | None = None, entry: str = "step") -> None:
         self.session = session
         self.robot_factory = robot_factory
         self.keys = keys or Keys()
@@ -96,6 +98,8 @@ class MemoBackend(Backend):
         self.clock = clock or RobotClock()
         self.space_override = space
         """Memo space name given by the operator, or None for the derived one."""
+        self.entry = entry
+        """How the physical move of a miss enters the unknown configuration."""
         self._bound: dict[str, _Bound] = {}
 
     def bind(self, batch: JobBatch) -> _Bound:
@@ -109,7 +113,8 @@ class MemoBackend(Backend):
                                            calibration=self.space_override)
             journal = self.journal_dir / f"{spec.name}.journal" if self.journal_dir else None
             client = MemoClient(self.session, spec, keys=self.keys, journal=journal)
-            bound = _Bound(robot, client, MemoSource(robot, client, self.clock))
+            bound = _Bound(robot, client, MemoSource(robot, client, self.clock,
+                                                     entry=self.entry))
             self._bound[batch.world] = bound
             self.space, self.physical = spec.name, spec.physical
         return bound

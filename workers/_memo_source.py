@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -62,11 +63,28 @@ def memo_space_for(robot: ArmRobot) -> SpaceSpec:
     info = robot.describe()
     w = robot.world
     geometry = repr((w.width, w.height, w.base, w.links, w.target, w.obstacles))
-    world = f"{info.world[:24]}-{hashlib.sha256(geometry.encode()).hexdigest()[:8]}"
-    return SpaceSpec(name=_space_name(info.model, world, info.calibration, info.physical),
+    world = f"{_name_part(info.world[:24])}-{_digest(geometry)}"
+    name = _space_name(info.model, world, _name_part(info.calibration), info.physical)
+    if len(name) > _MAX_SPACE_NAME:
+        # a physical arm's calibration class is long: its digest keeps the name distinct
+        name = _space_name(info.model, world, f"cal-{_digest(info.calibration)}",
+                           info.physical)
+    return SpaceSpec(name=name,
                      model=info.model, world=world, calibration=info.calibration,
                      physical=info.physical, dof=info.dof, positions=info.positions,
                      marks=info.dof + 1)
+
+
+_MAX_SPACE_NAME = 64
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+
+def _name_part(text: str) -> str:
+    """``text`` with every character a space name does not allow replaced by ``_``."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", text)
 
 
 @dataclass(frozen=True)

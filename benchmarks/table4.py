@@ -1,0 +1,204 @@
+"""Table 4 of seed 000 from the real fleet: on-line GP through the memo store, A-E, many seeds.
+
+Each run is ``evofleet up --task reaching --env ENV --online --seed S --json --listen auto
+--quiet`` in a subprocess (router, memo store, coordinator and workers as processes, the ideal
+arm standing in for the physical one, 1 s of robot time a physical or sync move); every figure
+comes from the summary's ``memo`` object, i.e. from the store's own statistics:
+
+* actual time = robot time + compute time, h; estimated time without the memo (every look-up a
+  physical move), h; speed-up = estimated / actual; recall = hits / look-ups, %; memory used =
+  entries / capacity, %; as in the seed's Table 4;
+* the lower bound of a run's robot moves: one physical observation per distinct configuration
+  the run needed. A run's store starts empty and a configuration enters it only by being
+  observed, which happens exactly when a program needs it and the memo does not know it (sync
+  moves only pass configurations known already), so the space's ``entries`` is that number;
+  ``moves_over_lower_bound`` = (physical + sync moves) / entries.
+
+Prints one JSON line per run, then one per environment (means over the seeds) and the average;
+``--write-docs`` puts the markdown table under "## Table 4 — memoized function" in
+docs/results.md beside the paper's numbers (only that section is replaced).
+
+    python benchmarks/table4.py                         # A-E, seeds 1-5, two runs at a time
+    python benchmarks/table4.py --seeds 10 --jobs 1 --memo-entry step
+    python benchmarks/table4.py --envs C D --seeds 3 --write-docs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "docs" / "results.md"
+HEADING = "## Table 4 — memoized function"
+PAPER = {  # seed 000, Table 4: actual h, estimated h, speed-up, recall %, memory used %
+    "A": (0.51, 5.00, 9.64, 89.52, 0.90), "B": (0.64, 6.33, 7.80, 85.65, 1.13),
+    "C": (1.19, 25.32, 20.93, 94.82, 2.20), "D": (1.28, 132.68, 59.09, 93.45, 2.31),
+    "E": (0.93, 34.81, 17.18, 81.91, 1.79), "avg": (0.91, 40.83, 22.93, 89.07, 1.67),
+}
+TARGETS = {"speedup": 50.0, "moves_over_lower_bound": 1.25, "memory_used_pct": 3.0}
+"""What the project aims at: mean speed-up at least, robot moves over the lower bound and
+memory used at most."""
+COLUMNS = ("actual_h", "estimated_h", "speedup", "recall_pct", "memory_used_pct")
+EXTRA = ("lower_bound", "physical_moves", "sync_moves", "moves_over_lower_bound", "evaluations")
+
+
+def run_one(env: str, seed: int, args: argparse.Namespace, runs_dir: Path) -> dict[str, Any]:
+    command = [sys.executable, "-m", "evofleet.cli", "up", "--task", "reaching", "--env", env,
+               "--online", "--seed", str(seed), "--json", "--listen", "auto", "--quiet",
+               "--runs-dir", str(runs_dir), "--workers", str(args.workers),
+               "--memo-entry", args.memo_entry, "--run", f"t4-{env}-s{seed}"]
+    if args.population:
+        command += ["--population", str(args.population)]
+    started = time.perf_counter()
+    done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT,
+                          timeout=args.timeout)
+    wall = time.perf_counter() - started
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if done.returncode != 0 or not lines:
+        raise RuntimeError(f"evofleet up (env {env}, seed {seed}) failed with exit "
+                           f"{done.returncode}: {done.stderr[-2000:]}")
+    return record_of(env, seed, json.loads(lines[-1]), wall, args)
+
+
+def record_of(env: str, seed: int, summary: dict[str, Any], wall: float,
+              args: argparse.Namespace) -> dict[str, Any]:
+    memo = summary["memo"]
+    moves = memo["physical_moves"] + memo["sync_moves"]
+    return {
+        "env": env, "seed": seed, "memo_entry": args.memo_entry, "workers": args.workers,
+        "solved": summary["solved"], "stop_reason": summary["stop_reason"],
+        "evaluations": summary["evaluations"], "generations": summary["generations"],
+        "actual_h": memo["actual_time_s"] / 3600.0,
+        "estimated_h": memo["estimated_time_without_memo_s"] / 3600.0,
+        "speedup": memo["speedup"], "recall_pct": 100.0 * memo["recall"],
+        "memory_used_pct": 100.0 * memo["memory_used"],
+        "lookups": memo["lookups"], "hits": memo["hits"], "misses": memo["misses"],
+        "lower_bound": memo["entries"], "physical_moves": memo["physical_moves"],
+        "sync_moves": memo["sync_moves"], "moves_over_lower_bound": moves / memo["entries"],
+        "speedup_at_lower_bound": (memo["estimated_time_without_memo_s"]
+                                   / (memo["entries"] * args.move_s + memo["compute_s"])),
+        "robot_time_s": memo["robot_time_s"], "compute_s": memo["compute_s"],
+        "disagreements": memo.get("disagreements", 0), "wall_s": round(wall, 1),
+    }
+
+
+def summarise(records: list[dict[str, Any]], label: str) -> dict[str, Any]:
+    keys = (*COLUMNS, *EXTRA, "speedup_at_lower_bound")
+    out: dict[str, Any] = {"env": label, "runs": len(records),
+                           "solved": sum(r["solved"] for r in records)}
+    for key in keys:
+        values = [float(r[key]) for r in records]
+        out[key] = statistics.fmean(values)
+        out[f"{key}_sd"] = statistics.stdev(values) if len(values) > 1 else 0.0
+    return out
+
+
+def targets_met(average: dict[str, Any]) -> dict[str, bool]:
+    return {"speedup": average["speedup"] >= TARGETS["speedup"],
+            "moves_over_lower_bound": (average["moves_over_lower_bound"]
+                                       <= TARGETS["moves_over_lower_bound"]),
+            "memory_used_pct": average["memory_used_pct"] <= TARGETS["memory_used_pct"]}
+
+
+def markdown(rows: list[dict[str, Any]], records: list[dict[str, Any]],
+             args: argparse.Namespace, command: str) -> str:
+    seeds = sorted({r["seed"] for r in records})
+    lines = [
+        HEADING, "",
+        f"Measured with `{command}`: every run is `evofleet up --task reaching --env ENV "
+        f"--online --seed S` ({args.workers} workers, memo entry `{args.memo_entry}`, "
+        f"{args.move_s:g} s of robot time a physical or sync move), seeds "
+        f"{seeds[0]}..{seeds[-1]}; the figures are the memo store's own statistics (the "
+        "summary's `memo` object), means over the seeds with the standard deviation after "
+        "±. *Paper* is seed 000, Table 4 (one run each on the real arm). Actual time = robot "
+        "time + compute time; estimated = every look-up a physical move; speed-up = "
+        "estimated / actual; recall = hits / look-ups; memory used = entries / 216,000.", "",
+        "| env | actual h (paper / ours) | estimated h | speed-up | recall % | memory used % "
+        "| solved |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        paper = PAPER[row["env"] if row["env"] in PAPER else "avg"]
+        cells = [f"{p:.2f} / {row[k]:.2f} ± {row[k + '_sd']:.2f}"
+                 for p, k in zip(paper, COLUMNS, strict=True)]
+        lines.append(f"| {row['env']} | {' | '.join(cells)} | {row['solved']}/{row['runs']} |")
+    lines += [
+        "", "Robot moves against the lower bound (one physical observation per distinct "
+        "configuration the run needed = the space's entries, since every configuration enters "
+        "an empty store by being observed when needed and unknown); *speed-up at the bound* is "
+        "what the run's look-ups would give with exactly that many moves:", "",
+        "| env | evaluations | lower bound | physical moves | sync moves | (physical + sync) / "
+        "bound | speed-up at the bound |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        lines.append(f"| {row['env']} | {row['evaluations']:.0f} | {row['lower_bound']:.0f} | "
+                     f"{row['physical_moves']:.0f} | {row['sync_moves']:.0f} | "
+                     f"{row['moves_over_lower_bound']:.3f} ± "
+                     f"{row['moves_over_lower_bound_sd']:.3f} | "
+                     f"{row['speedup_at_lower_bound']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_section(text: str, path: Path = RESULTS) -> None:
+    """Replace (or append) this section of ``path``, leaving every other section as it is."""
+    old = path.read_text() if path.exists() else "# Results\n"
+    start = old.find(HEADING)
+    if start < 0:
+        path.write_text(old.rstrip("\n") + "\n\n" + text)
+        return
+    end = old.find("\n## ", start + len(HEADING))
+    rest = old[end + 1:] if end >= 0 else ""
+    path.write_text(old[:start] + text + ("\n" + rest if rest else ""))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--envs", nargs="+", default=list("ABCDE"), help="default A..E")
+    parser.add_argument("--seeds", type=int, default=5, help="runs per environment (default 5)")
+    parser.add_argument("--first-seed", type=int, default=1, help="seed of the first run")
+    parser.add_argument("--jobs", type=int, default=2, help="fleets run at a time (default 2)")
+    parser.add_argument("--workers", type=int, default=2, help="workers per fleet (default 2)")
+    parser.add_argument("--memo-entry", choices=["step", "line"], default="line",
+                        help="how a miss enters the unknown configuration (default line)")
+    parser.add_argument("--population", type=int, help="population (default: Table 3's 200)")
+    parser.add_argument("--move-s", type=float, default=1.0, help=argparse.SUPPRESS)
+    parser.add_argument("--timeout", type=float, default=1800.0, help="per run, s")
+    parser.add_argument("--write-docs", action="store_true",
+                        help=f"write the table into {RESULTS.relative_to(ROOT)}")
+    args = parser.parse_args(argv)
+    runs = [(env, seed) for env in args.envs
+            for seed in range(args.first_seed, args.first_seed + args.seeds)]
+    records: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="table4-") as tmp, \
+            ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [pool.submit(run_one, env, seed, args, Path(tmp)) for env, seed in runs]
+        for future in futures:
+            record = future.result()
+            records.append(record)
+            print(json.dumps({"kind": "run", **record}), flush=True)
+    rows = [summarise([r for r in records if r["env"] == env], env) for env in args.envs]
+    average = summarise(records, "avg")
+    # the paper averages the environments' figures: so does this (equal seeds per env)
+    for row in [*rows, average]:
+        print(json.dumps({"kind": "summary", **row}), flush=True)
+    print(json.dumps({"kind": "targets", "targets": TARGETS,
+                      "met": targets_met(average)}), flush=True)
+    if args.write_docs:
+        command = "python benchmarks/table4.py " + " ".join(argv if argv is not None
+                                                            else sys.argv[1:])
+        write_section(markdown([*rows, average], records, args, command.strip()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

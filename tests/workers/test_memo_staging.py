@@ -1,0 +1,131 @@
+"""An evaluation's observations reach the memo only when it ends normally; a failed one leaves
+nothing (real store over zenoh on loopback)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from memo_store import MemoClient, MemoService, MemoStorage, query_stats
+from robot_agents import ArmObservation, Config, RobotInfo, RobotIOError, SimArm, parse_world
+from schemas import Job, JobBatch, Program, free_endpoint, open_session
+from workers import EvaluationFailed, MemoBackend, MemoSource, RobotClock, memo_space_for
+
+pytestmark = pytest.mark.integration
+
+WORLD = """format 1
+image 320 240
+base 160 228
+target 234.9 120.1 5
+start 30 30 30
+steps 40
+"""
+WALK = Program.from_text("(IF-NOT HitPT Sp Em)")
+"""Turns the shoulder clockwise step by step: a new configuration at every move."""
+WALK_BACK = Program.from_text("(IF-NOT HitNT Sm Ep)")
+"""The same the other way round."""
+
+
+class Arm(SimArm):
+    """The ideal arm posing as a physical one, whose port can be made to vanish."""
+
+    def __init__(self, robot_id: str, fail_after: int | None = None) -> None:
+        super().__init__(parse_world(WORLD, name="T"), robot_id=robot_id)
+        self.fail_after = fail_after
+        self.moves = 0
+        self.stops = 0
+
+    def describe(self) -> RobotInfo:
+        return RobotInfo(**{**super().describe().__dict__, "physical": True,
+                            "calibration": f"test-{self.robot_id}"})
+
+    def move_to(self, config: Config) -> ArmObservation:
+        if self.fail_after is not None and self.moves >= self.fail_after:
+            raise RobotIOError("SSC-32 on /dev/ttyUSB0: write failed; the controller may be "
+                               "unplugged")
+        self.moves += 1
+        return super().move_to(config)
+
+    def stop(self) -> None:
+        self.stops += 1
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    endpoint = free_endpoint()
+    with open_session("router", listen=[endpoint]):
+        yield endpoint
+
+
+@pytest.fixture
+def session(router: str, tmp_path: Path) -> Iterator[Any]:
+    with open_session("client", connect=[router]) as store_session, \
+            open_session("client", connect=[router]) as client:
+        storage = MemoStorage(tmp_path / "memo.db")
+        with MemoService(store_session, storage):
+            yield client
+        storage.close()
+
+
+def batch(*programs: Program) -> JobBatch:
+    return JobBatch(run="r", task="reaching", env="T", world=WORLD, budget=40, lease_s=30.0,
+                    jobs=tuple(Job(f"r.{i}", p.tokens) for i, p in enumerate(programs)))
+
+
+def stats_of(session: Any, space: str) -> dict[str, Any]:
+    return dict(query_stats(session)["spaces"].get(space, {"observations": 0, "lookups": 0}))
+
+
+def test_observations_reach_the_store_when_the_evaluation_ends(session: Any) -> None:
+    robot = Arm("arm-1")
+    with MemoClient(session, memo_space_for(robot)) as client:
+        source = MemoSource(robot, client)
+        here = source.begin(robot.world.start).config
+        for _ in range(5):
+            here = source.move(here, (here[0] + 1, here[1], here[2])).config
+        assert source.evaluation.physical_moves == 6
+        assert stats_of(session, client.spec.name)["observations"] == 0  # staged only
+        again = source.move(here, (here[0] - 1, here[1], here[2]))  # seen in this evaluation
+        assert source.evaluation.hits == 1 and source.evaluation.physical_moves == 6
+        assert again == robot.geometry.observe(again.config)
+        source.end_evaluation()
+        stats = stats_of(session, client.spec.name)
+    assert stats["observations"] == 6 and stats["entries"] == 6 and stats["lookups"] == 7
+
+
+def test_a_failed_job_leaves_nothing_in_the_memo(session: Any, tmp_path: Path) -> None:
+    robot = Arm("arm-1", fail_after=None)
+    backend = MemoBackend(session, lambda world: robot, journal_dir=tmp_path / "journal")
+    jobs = batch(WALK, WALK_BACK)
+    first = backend.evaluate(jobs, jobs.jobs[0])
+    assert first.moves > 0
+    space = backend.space
+    committed = stats_of(session, space)
+    robot.fail_after = robot.moves + 3  # the port vanishes three moves into the next job
+    with pytest.raises(EvaluationFailed, match=r"failed during job r\.1") as failure:
+        backend.evaluate(jobs, jobs.jobs[1])
+    assert failure.value.fatal and robot.stops >= 1
+    source = backend.sources()[0]
+    assert source.aborted == 1 and source.discarded_observations >= 3
+    backend.close()
+    after = stats_of(session, space)
+    assert after["observations"] == committed["observations"]
+    assert after["lookups"] == committed["lookups"] and after["entries"] == committed["entries"]
+
+
+def test_robots_given_one_space_name_share_it(session: Any, tmp_path: Path) -> None:
+    first, second = Arm("arm-1"), Arm("arm-2")  # different calibration classes
+    jobs = batch(WALK)
+    a = MemoBackend(session, lambda world: first, space="lab-arms",
+                    clock=RobotClock(move_s=1.0))
+    b = MemoBackend(session, lambda world: second, space="lab-arms")
+    done = a.evaluate(jobs, jobs.jobs[0])
+    again = b.evaluate(jobs, jobs.jobs[0])
+    assert a.space == b.space == "lab-arms"
+    assert again.fitness == done.fitness and second.moves == 0  # every look-up a hit
+    a.close()
+    b.close()
+    assert stats_of(session, "lab-arms")["physical"] is True
