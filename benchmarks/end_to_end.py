@@ -104,6 +104,8 @@ def plot(rows: list[dict[str, Any]], env: str) -> None:
             solved = [r for r in mine if r["solved"]]
             axes.plot([r["pair"] for r in solved], [r["wall_s"] for r in solved],
                       marker=marker, linestyle="none", color=axes.lines[-1].get_color())
+        pairs = sorted({r["pair"] for r in rows})
+        axes.set_xticks(pairs, [str(p) for p in pairs])
         axes.set_xlabel("pair (seed = first seed + pair)")
         axes.set_ylabel("wall time of the run, s")
         axes.set_ylim(bottom=0)

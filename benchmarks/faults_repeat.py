@@ -40,28 +40,30 @@ def kill_router(fleet: ProcessFleet) -> None:
 
 def stop_worker(fleet: ProcessFleet) -> None:
     fleet.wait_evaluations(60)
-    fleet.signal("w0", signal.SIGSTOP)
+    fleet.stop_while_holding_leases("w0")
+    fleet.start_worker("w1")
     time.sleep(4.0)
     fleet.signal("w0", signal.SIGCONT)
 
 
-FAULTS: dict[str, tuple[Callable[[ProcessFleet], None], float]] = {
-    "worker_kill9": (kill_worker, 30.0),
-    "coordinator_kill9_resume": (kill_coordinator, 30.0),
-    "router_kill9_restart": (kill_router, 30.0),
-    "worker_sigstop_past_lease": (stop_worker, 1.5),
+FAULTS: dict[str, tuple[Callable[[ProcessFleet], None], float, int]] = {
+    "worker_kill9": (kill_worker, 30.0, 2),
+    "coordinator_kill9_resume": (kill_coordinator, 30.0, 2),
+    "router_kill9_restart": (kill_router, 30.0, 2),
+    "worker_sigstop_past_lease": (stop_worker, 1.5, 1),
 }
+"""fault -> (injection, lease s, workers started before it)"""
 
 
 def repeat(name: str, times: int, budget: int) -> dict[str, object]:
-    inject, lease_s = FAULTS[name]
+    inject, lease_s, workers = FAULTS[name]
     completed = lost = doubled = injected = 0
     failures: list[str] = []
     for _ in range(times):
         with tempfile.TemporaryDirectory() as tmp:
             fleet = ProcessFleet(Path(tmp), budget=budget, lease_s=lease_s)
             try:
-                fleet.start_all()
+                fleet.start_all(workers)
                 inject(fleet)
                 injected += 1
                 summary = fleet.summary()

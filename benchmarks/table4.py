@@ -55,7 +55,8 @@ def run_one(env: str, seed: int, args: argparse.Namespace, runs_dir: Path) -> di
     command = [sys.executable, "-m", "evofleet.cli", "up", "--task", "reaching", "--env", env,
                "--online", "--seed", str(seed), "--json", "--listen", "auto", "--quiet",
                "--runs-dir", str(runs_dir), "--workers", str(args.workers),
-               "--memo-entry", args.memo_entry, "--run", f"t4-{env}-s{seed}"]
+               "--memo-entry", args.memo_entry, "--move-s", str(args.move_s),
+               "--run", f"t4-{env}-s{seed}"]
     if args.population:
         command += ["--population", str(args.population)]
     started = time.perf_counter()
@@ -77,6 +78,7 @@ def record_of(env: str, seed: int, summary: dict[str, Any], wall: float,
         "env": env, "seed": seed, "memo_entry": args.memo_entry, "workers": args.workers,
         "solved": summary["solved"], "stop_reason": summary["stop_reason"],
         "evaluations": summary["evaluations"], "generations": summary["generations"],
+        "population": summary["population"], "move_s": args.move_s,
         "actual_h": memo["actual_time_s"] / 3600.0,
         "estimated_h": memo["estimated_time_without_memo_s"] / 3600.0,
         "speedup": memo["speedup"], "recall_pct": 100.0 * memo["recall"],
@@ -109,19 +111,37 @@ def targets_met(average: dict[str, Any]) -> dict[str, bool]:
             "memory_used_pct": average["memory_used_pct"] <= TARGETS["memory_used_pct"]}
 
 
-def markdown(rows: list[dict[str, Any]], records: list[dict[str, Any]],
-             args: argparse.Namespace, command: str) -> str:
+def _command(records: list[dict[str, Any]]) -> str:
     seeds = sorted({r["seed"] for r in records})
+    envs = sorted({r["env"] for r in records})
+    line = (f"python benchmarks/table4.py --memo-entry {records[0]['memo_entry']} "
+            f"--workers {records[0]['workers']} --seeds {len(seeds)} --first-seed {seeds[0]}")
+    return line if envs == list("ABCDE") else f"{line} --envs {' '.join(envs)}"
+
+
+def _rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    envs = sorted({r["env"] for r in records})
+    return [*(summarise([r for r in records if r["env"] == env], env) for env in envs),
+            summarise(records, "avg")]
+
+
+def markdown(by_entry: dict[str, list[dict[str, Any]]], headline: str, move_s: float) -> str:
+    """The section: Table 4 beside the paper's for ``headline``, then the moves against the
+    lower bound for every memo entry measured."""
+    records = by_entry[headline]
+    rows = _rows(records)
     lines = [
         HEADING, "",
-        f"Measured with `{command}`: every run is `evofleet up --task reaching --env ENV "
-        f"--online --seed S` ({args.workers} workers, memo entry `{args.memo_entry}`, "
-        f"{args.move_s:g} s of robot time a physical or sync move), seeds "
-        f"{seeds[0]}..{seeds[-1]}; the figures are the memo store's own statistics (the "
-        "summary's `memo` object), means over the seeds with the standard deviation after "
-        "±. *Paper* is seed 000, Table 4 (one run each on the real arm). Actual time = robot "
-        "time + compute time; estimated = every look-up a physical move; speed-up = "
-        "estimated / actual; recall = hits / look-ups; memory used = entries / 216,000.", "",
+        f"Measured with `{_command(records)}`: every run is `evofleet up --task reaching "
+        f"--env ENV --online --seed S --memo-entry {headline}` ({records[0]['workers']} "
+        f"workers, population {records[0].get('population', 200)} and the rest of Table 3, "
+        f"{records[0].get('move_s', move_s):g} s of robot time a "
+        "physical or sync move, the run ending when solved or after 10 generation-equivalents "
+        "without progress); the figures are the memo store's own statistics (the summary's "
+        "`memo` object), means over the seeds, the standard deviation after ±. *Paper* is "
+        "seed 000, Table 4 (one run each on the real arm). Actual time = robot time + compute "
+        "time; estimated = every look-up a physical move; speed-up = estimated / actual; "
+        "recall = hits / look-ups; memory used = entries / 216,000.", "",
         "| env | actual h (paper / ours) | estimated h | speed-up | recall % | memory used % "
         "| solved |",
         "|---|---|---|---|---|---|---|",
@@ -132,33 +152,58 @@ def markdown(rows: list[dict[str, Any]], records: list[dict[str, Any]],
                  for p, k in zip(paper, COLUMNS, strict=True)]
         lines.append(f"| {row['env']} | {' | '.join(cells)} | {row['solved']}/{row['runs']} |")
     lines += [
-        "", "Robot moves against the lower bound (one physical observation per distinct "
-        "configuration the run needed = the space's entries, since every configuration enters "
-        "an empty store by being observed when needed and unknown); *speed-up at the bound* is "
-        "what the run's look-ups would give with exactly that many moves:", "",
-        "| env | evaluations | lower bound | physical moves | sync moves | (physical + sync) / "
-        "bound | speed-up at the bound |",
-        "|---|---|---|---|---|---|---|",
+        "", "Robot moves against the lower bound, one physical observation per distinct "
+        "configuration the run needed: the space's `entries`, since a configuration enters a "
+        "run's empty store only by being observed when a program needs it and the memo does "
+        "not know it (sync moves pass known configurations only). *Speed-up at the bound* is "
+        "what the run's look-ups would give with exactly that many moves. Memo entry `step`: "
+        "a miss's physical move is one servo step of one joint from a known-free neighbour; "
+        "`line`: a straight move from wherever the robot sees the configuration along "
+        "known-free ones (`workers.MEMO_ENTRIES`).", "",
+        "| env | memo entry | evaluations | lower bound | physical moves | sync moves | "
+        "(physical + sync) / bound | speed-up | speed-up at the bound |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for row in rows:
-        lines.append(f"| {row['env']} | {row['evaluations']:.0f} | {row['lower_bound']:.0f} | "
-                     f"{row['physical_moves']:.0f} | {row['sync_moves']:.0f} | "
-                     f"{row['moves_over_lower_bound']:.3f} ± "
-                     f"{row['moves_over_lower_bound_sd']:.3f} | "
-                     f"{row['speedup_at_lower_bound']:.1f} |")
+    for entry, entry_records in by_entry.items():
+        for row in _rows(entry_records):
+            lines.append(
+                f"| {row['env']} | {entry} | {row['evaluations']:.0f} | "
+                f"{row['lower_bound']:.0f} | {row['physical_moves']:.0f} | "
+                f"{row['sync_moves']:.0f} | {row['moves_over_lower_bound']:.3f} ± "
+                f"{row['moves_over_lower_bound_sd']:.3f} | {row['speedup']:.1f} | "
+                f"{row['speedup_at_lower_bound']:.1f} |")
+    if len(by_entry) > 1:
+        lines += ["", "Measured with " + ", ".join(f"`{_command(rs)}`"
+                                                   for rs in by_entry.values()) + "."]
     return "\n".join(lines) + "\n"
 
 
-def write_section(text: str, path: Path = RESULTS) -> None:
-    """Replace (or append) this section of ``path``, leaving every other section as it is."""
+def write_section(text: str, path: Path = RESULTS, heading: str = HEADING) -> None:
+    """Replace (or append) the section under ``heading`` of ``path`` with ``text``, leaving
+    every other section as it is."""
     old = path.read_text() if path.exists() else "# Results\n"
-    start = old.find(HEADING)
+    start = old.find(heading + "\n")
     if start < 0:
         path.write_text(old.rstrip("\n") + "\n\n" + text)
         return
-    end = old.find("\n## ", start + len(HEADING))
+    end = old.find("\n## ", start + len(heading))
     rest = old[end + 1:] if end >= 0 else ""
     path.write_text(old[:start] + text + ("\n" + rest if rest else ""))
+
+
+def run_all(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Every (environment, seed) run, ``jobs`` fleets at a time, printed as they end."""
+    runs = [(env, seed) for env in args.envs
+            for seed in range(args.first_seed, args.first_seed + args.seeds)]
+    records: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="table4-") as tmp, \
+            ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = [pool.submit(run_one, env, seed, args, Path(tmp)) for env, seed in runs]
+        for future in futures:
+            record = future.result()
+            records.append(record)
+            print(json.dumps({"kind": "run", **record}), flush=True)
+    return records
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,32 +216,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--memo-entry", choices=["step", "line"], default="line",
                         help="how a miss enters the unknown configuration (default line)")
     parser.add_argument("--population", type=int, help="population (default: Table 3's 200)")
-    parser.add_argument("--move-s", type=float, default=1.0, help=argparse.SUPPRESS)
+    parser.add_argument("--move-s", type=float, default=1.0,
+                        help="robot time of a physical or sync move, s (default 1)")
     parser.add_argument("--timeout", type=float, default=1800.0, help="per run, s")
     parser.add_argument("--write-docs", action="store_true",
                         help=f"write the table into {RESULTS.relative_to(ROOT)}")
+    parser.add_argument("--from", dest="saved", type=Path, nargs="+", metavar="JSONL",
+                        help="no runs: tabulate the run lines previous invocations printed")
     args = parser.parse_args(argv)
-    runs = [(env, seed) for env in args.envs
-            for seed in range(args.first_seed, args.first_seed + args.seeds)]
-    records: list[dict[str, Any]] = []
-    with tempfile.TemporaryDirectory(prefix="table4-") as tmp, \
-            ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run_one, env, seed, args, Path(tmp)) for env, seed in runs]
-        for future in futures:
-            record = future.result()
-            records.append(record)
-            print(json.dumps({"kind": "run", **record}), flush=True)
-    rows = [summarise([r for r in records if r["env"] == env], env) for env in args.envs]
-    average = summarise(records, "avg")
-    # the paper averages the environments' figures: so does this (equal seeds per env)
-    for row in [*rows, average]:
-        print(json.dumps({"kind": "summary", **row}), flush=True)
-    print(json.dumps({"kind": "targets", "targets": TARGETS,
-                      "met": targets_met(average)}), flush=True)
+    if args.saved:
+        records = [r for path in args.saved for r in map(json.loads,
+                                                        path.read_text().splitlines())
+                   if r.get("kind") == "run"]
+    else:
+        records = run_all(args)
+    by_entry: dict[str, list[dict[str, Any]]] = {}
+    for record in records:
+        by_entry.setdefault(record["memo_entry"], []).append(record)
+    for entry, entry_records in by_entry.items():
+        rows = _rows(entry_records)
+        # the paper averages the environments' figures: so does "avg" (equal seeds per env)
+        for row in rows:
+            print(json.dumps({"kind": "summary", "memo_entry": entry, **row}), flush=True)
+        print(json.dumps({"kind": "targets", "memo_entry": entry, "targets": TARGETS,
+                          "met": targets_met(rows[-1])}), flush=True)
     if args.write_docs:
-        command = "python benchmarks/table4.py " + " ".join(argv if argv is not None
-                                                            else sys.argv[1:])
-        write_section(markdown([*rows, average], records, args, command.strip()))
+        headline = args.memo_entry if args.memo_entry in by_entry else next(iter(by_entry))
+        write_section(markdown(by_entry, headline, args.move_s))
     return 0
 
 

@@ -57,6 +57,9 @@ def register(subparsers: Any) -> None:
     robot.add_argument("--calibrate-from", metavar="INDEX|URL",
                        help="calibrate the camera from this camera or stream showing a 9x6 "
                        "chessboard at many poses")
+    robot.add_argument("--calibration-interval", type=float, default=0.5, metavar="S",
+                       help="seconds between the frames read for the calibration, time to "
+                       "move the board (default 0.5; 0 for a stream that moves it itself)")
     robot.add_argument("--calibrate-only", action="store_true",
                        help="calibrate, save to --calibration and exit")
     robot.add_argument("--world", default="A",
@@ -114,7 +117,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
     if args.calibrate_only:
         if source is None or args.calibration is None:
             return _fail("--calibrate-only needs --calibrate-from and --calibration")
-        calibration = load_or_calibrate(args.calibration, source)
+        calibration = load_or_calibrate(args.calibration, source,
+                                        interval_s=args.calibration_interval)
         print(f"camera calibrated: {calibration.views} views, rms {calibration.rms_px:.3f} px, "
               f"class {calibration.calibration_class}; saved to {args.calibration}")
         return 0
@@ -126,7 +130,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
         if _token_held(session, key):
             return _fail(f"agent {agent_id} already drives its robot ({key} is held); stop it "
                          "first, or give this agent another --id")
-        calibration = load_or_calibrate(args.calibration, source)
+        calibration = load_or_calibrate(args.calibration, source,
+                                        interval_s=args.calibration_interval)
         arm = _open_arm(args, agent_id, calibration)
         token = session.liveliness().declare_token(key)
         try:

@@ -104,6 +104,17 @@ class ProcessFleet:
         if sig == signal.SIGKILL:
             self.procs[name].wait(10)
 
+    def stop_while_holding_leases(self, worker: str, attempts: int = 50) -> None:
+        """SIGSTOP ``worker`` (the only one running) at a moment it holds leases."""
+        for _ in range(attempts):
+            self.signal(worker, signal.SIGSTOP)
+            status = self.status()
+            if status is not None and status.leased > 0:
+                return
+            self.signal(worker, signal.SIGCONT)
+            time.sleep(0.05)
+        raise TimeoutError(f"{worker} never held a lease when stopped")
+
     def status(self) -> Status | None:
         with open_session("client", connect=[self.endpoint]) as session:
             for reply in session.get(f"evofleet/{self.run}/status", timeout=2.0):

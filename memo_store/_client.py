@@ -277,6 +277,17 @@ class MemoClient:
 
     def record(self, obs: Observation) -> None:
         """Journal ``obs``, cache it, and send it to the store (kept pending if none answers)."""
+        self.record_many((obs,))
+
+    def record_many(self, observations: Iterable[Observation]) -> None:
+        """:meth:`record` for several observations, sent to the store together (one query per
+        ``MAX_OBSERVATIONS``)."""
+        for obs in observations:
+            self._take(obs)
+        self._contact()
+
+    def _take(self, obs: Observation) -> None:
+        """Check, journal and cache ``obs``, pending for the store."""
         if obs.physical != self.spec.physical:
             kind = "physical" if self.spec.physical else "simulated"
             raise MemoError(f"space {self.spec.name!r} holds only {kind} observations; robot "
@@ -294,7 +305,6 @@ class MemoClient:
             self._fold_flag(known, obs)
         else:
             self._remember(Entry.of(obs), provisional=True)
-        self._contact()
 
     def _fold_flag(self, known: Entry, obs: Observation) -> None:
         """Count an observation that contradicts the cached hit flag as the store will (a tie

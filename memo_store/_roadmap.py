@@ -19,7 +19,9 @@ With ``enter=True`` the goal itself may be unknown: the robot is to *observe* it
 segment ends in the goal and every configuration before it on every segment is known free.
 A configuration is observed the same whichever side it is entered from, so a miss needs no
 move to the program's virtual position first: when the robot sees the goal along known-free
-configurations, the one move that observes it is all there is.
+configurations, the one move that observes it is all there is. With ``step_in`` as well, that
+last segment is one servo step of one joint from a known-free neighbour of the goal, so the
+robot can collide only where a program's own step would.
 """
 
 from __future__ import annotations
@@ -144,7 +146,7 @@ class Roadmap:
             chain = self._search(s, g)
             return [self._config(i) for i in self._shorten(chain)[1:]]
         finally:
-            self._enter = -1
+            self._enter, self._step_in = -1, False
 
     def _sees(self, a: int, b: int) -> bool:
         """The segment between flat ``a`` and ``b`` passes only known-free cells (a aside;

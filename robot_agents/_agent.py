@@ -9,14 +9,16 @@ signal ends a job between two moves instead of at its end.
 
 Calibration for real hardware: print a chessboard of 9 x 6 inner corners (10 x 7 squares) flat
 on card, then give ``--calibrate-from`` the camera itself and move the board through a dozen
-poses over the whole image, tilted up to about 30 degrees, while the views are collected (about
-half a minute); ``--calibration FILE`` saves the result, and loads it next time.
+poses over the whole image, tilted up to about 30 degrees, while a frame is read every half
+second until 14 views of the board are kept; ``--calibration FILE`` saves the result, and loads
+it next time.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
@@ -75,23 +77,30 @@ def load_servo_map(path: str | Path) -> ServoMap:
                                '500, "max_us": 2500, "max_rate_us_per_s": 2000}, ...]}') from exc
 
 
-def calibrate_from(source: int | str, *, views: int = 14, max_frames: int = 240
-                   ) -> CameraCalibration:
-    """Calibrate from the chessboard shown on camera or stream ``source``."""
+def calibrate_from(source: int | str, *, views: int = 14, max_frames: int = 240,
+                   interval_s: float = 0.5) -> CameraCalibration:
+    """Calibrate from the chessboard shown on camera or stream ``source``, one frame every
+    ``interval_s`` (time for a hand to move the board to another pose)."""
     camera = VideoCaptureCamera(source)
+
+    def paced() -> np.ndarray:
+        time.sleep(interval_s)
+        return camera.read()
+
     try:
-        frames = collect_board_views(camera.read, views=views, max_frames=max_frames)
+        frames = collect_board_views(paced if interval_s > 0 else camera.read, views=views,
+                                     max_frames=max_frames)
     finally:
         camera.close()
     return calibrate_camera(frames)
 
 
-def load_or_calibrate(calibration_file: Path | None, source: int | str | None
-                      ) -> CameraCalibration:
+def load_or_calibrate(calibration_file: Path | None, source: int | str | None, *,
+                      interval_s: float = 0.5) -> CameraCalibration:
     """Calibrate from ``source`` (saving to ``calibration_file`` when given), else load
     ``calibration_file``."""
     if source is not None:
-        calibration = calibrate_from(source)
+        calibration = calibrate_from(source, interval_s=interval_s)
         log.info("camera calibrated from %s: %d views, rms %.3f px", source, calibration.views,
                  calibration.rms_px)
         if calibration_file is not None:

@@ -127,18 +127,34 @@ class _Staged:
     def __init__(self) -> None:
         self.observations: list[Observation] = []
         self.effects: dict[Config, ArmObservation] = {}
+        """The first observation of each configuration: its effect, as in the client's cache."""
         self.free: set[Config] = set()
+        """Configurations this evaluation saw free more often than colliding."""
+        self.blocked: set[Config] = set()
+        """Configurations this evaluation saw colliding at least as often as free (a tie is a
+        collision, as the store counts it)."""
+        self._seen: dict[Config, tuple[int, int]] = {}
 
     def add(self, obs: ArmObservation, observation: Observation) -> None:
         self.observations.append(observation)
-        # the first observation of a configuration is its effect, as in the client's cache
-        if self.effects.setdefault(obs.config, obs) is obs and not obs.hit:
-            self.free.add(obs.config)
+        config = obs.config
+        self.effects.setdefault(config, obs)
+        hits, count = self._seen.get(config, (0, 0))
+        hits, count = hits + int(obs.hit), count + 1
+        self._seen[config] = (hits, count)
+        if 2 * hits >= count:
+            self.free.discard(config)
+            self.blocked.add(config)
+        else:
+            self.blocked.discard(config)
+            self.free.add(config)
 
     def clear(self) -> None:
         self.observations.clear()
         self.effects.clear()
         self.free.clear()
+        self.blocked.clear()
+        self._seen.clear()
 
 
 class MemoSource:
@@ -217,8 +233,7 @@ class MemoSource:
         if tally is None:
             return None
         self._tally = None
-        for observation in self._staged.observations:
-            self.client.record(observation)
+        self.client.record_many(self._staged.observations)
         self._staged.clear()
         summary = self._summary(tally)
         delta = Counters(lookups=tally.lookups, hits=tally.hits, misses=tally.misses,
@@ -333,9 +348,8 @@ class MemoSource:
             np.copyto(self._known_free, known)
         for config in self._staged.free:
             self._known_free[config] = True
-        for config, obs in self._staged.effects.items():
-            if obs.hit:  # found colliding in this evaluation, whatever the memo says
-                self._known_free[config] = False
+        for config in self._staged.blocked:  # found colliding here, whatever the memo says
+            self._known_free[config] = False
         if self._roadmap is None:
             self._roadmap = Roadmap(self._known_free)
         return self._roadmap

@@ -62,8 +62,8 @@ class GeometrySource:
     def __init__(self, geometry: ArmGeometry) -> None:
         self.geometry = geometry
         self.observe = geometry.observe
-        self._runner: tuple[Callable[..., Evaluation], Callable[..., ArmObservation]] | None
-        self._runner = None
+        # The fast path's terminals, made on first use, and the observe they were made for.
+        self._runner: tuple[_Runner, Callable[[Config], ArmObservation]] | None = None
         self._in_use = threading.Lock()
 
     def begin(self, start: Config) -> ArmObservation:
@@ -238,8 +238,10 @@ def _is_plain_geometry(source: MotionSource) -> bool:
             and kind.move is GeometrySource.move)
 
 
-def _geometry_runner(observe: Callable[[Config], ArmObservation]
-                     ) -> Callable[[Program, Config, int, list[Config] | None], Evaluation]:
+_Runner = Callable[[Program, Config, int, "list[Config] | None"], Evaluation]
+
+
+def _geometry_runner(observe: Callable[[Config], ArmObservation]) -> _Runner:
     """:func:`evaluate` on the ideal simulator: the same outcome, computed faster.
 
     The state of the arm lives in this frame's closure variables, which the terminals read and

@@ -50,9 +50,12 @@ def test_router_killed_then_restarted(fleet: ProcessFleet) -> None:
 def test_stopped_worker_loses_its_leases_then_continues(tmp_path: Path) -> None:
     fleet = ProcessFleet(tmp_path, lease_s=1.5)
     try:
-        fleet.start_all()
+        fleet.start_router()
+        fleet.start_coordinator()
+        fleet.start_worker("w0")
         fleet.wait_evaluations(60)
-        fleet.signal("w0", signal.SIGSTOP)
+        fleet.stop_while_holding_leases("w0")
+        fleet.start_worker("w1")
         time.sleep(4.0)
         fleet.signal("w0", signal.SIGCONT)
         summary = fleet.summary()
@@ -61,3 +64,4 @@ def test_stopped_worker_loses_its_leases_then_continues(tmp_path: Path) -> None:
         assert_nothing_lost_or_doubled(fleet, summary)
     finally:
         fleet.close()
+

@@ -29,7 +29,7 @@ pytestmark = pytest.mark.integration
 
 AGENT_WORLD = WORLD_TEXT + "steps 20\n"
 """The emulator's world with short evaluations: a job takes a few seconds on the emulated arm."""
-FAST = ("--move-ms", "100", "--reset-ms", "300")
+FAST = ("--move-ms", "100", "--reset-ms", "300", "--calibration-interval", "0")
 
 
 @pytest.fixture

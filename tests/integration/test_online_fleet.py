@@ -83,6 +83,7 @@ def test_memo_stats_reads_the_same_from_the_fleet_store(
     body = wait_for(stats, 30, "evofleet memo stats to answer")
     _check_adds_up(body["totals"])
     assert body["totals"]["spaces"] == 1
-    expected = {key: value for key, value in summary["memo"].items() if key != "spaces"}
-    assert body["totals"] == expected
+    # the summary's memo object is the totals, with "spaces" holding the per-space maps
+    totals = {key: value for key, value in body["totals"].items() if key != "spaces"}
+    assert totals == {key: value for key, value in summary["memo"].items() if key != "spaces"}
     assert body["spaces"] == summary["memo"]["spaces"]

@@ -101,3 +101,57 @@ def test_a_clear_line_is_one_move() -> None:
         known[cell] = True
     assert Roadmap(known).plan((0, 0, 0), (20, 10, 5)) == [(20, 10, 5)]
     assert Roadmap(known).plan((3, 3, 3), (3, 3, 3)) == []
+
+
+def _check_entry(known_free: np.ndarray, hit: np.ndarray, start: tuple[int, ...],
+                 goal: tuple[int, ...], path: list[tuple[int, ...]]) -> None:
+    """Every segment passes known-free configurations only, but for the goal at its very end."""
+    assert path[-1] == goal
+    for index, (a, b) in enumerate(itertools.pairwise([start, *path])):
+        cells = segment_cells(a, b)
+        last = index == len(path) - 1
+        for cell in cells[:-1] if last else cells:
+            assert known_free[cell] and not hit[cell] and cell != goal, (a, b, cell)
+
+
+def test_an_unknown_goal_is_entered_by_the_last_segment_only(
+        wall: tuple[ArmGeometry, np.ndarray, np.ndarray]) -> None:
+    _, hit, known_free = wall
+    roadmap = Roadmap(known_free)
+    start = (10, 30, 30)
+    unknown = [(p0, p1, WRIST.stop) for p0, p1 in [(50, 30), (30, 20), (12, 31), (45, 40)]]
+    for goal in unknown:
+        assert not roadmap.is_free(goal)
+        with pytest.raises(NoPathError, match="not known to be free"):
+            roadmap.plan(start, goal)
+        line = roadmap.plan(start, goal, enter=True)
+        _check_entry(known_free, hit, start, goal, line)
+        step = roadmap.plan(start, goal, enter=True, step_in=True)
+        _check_entry(known_free, hit, start, goal, step)
+        before = [start, *step][-2]
+        assert sum(abs(x - y) for x, y in zip(before, goal, strict=True)) == 1
+        assert len(line) <= len(step)
+
+
+def test_an_unknown_goal_in_plain_view_is_one_move() -> None:
+    known = np.zeros((60, 60, 60), dtype=bool)
+    cells = segment_cells((0, 0, 0), (20, 10, 5))
+    for cell in cells[:-1]:
+        known[cell] = True
+    assert Roadmap(known).plan((0, 0, 0), (20, 10, 5), enter=True) == [(20, 10, 5)]
+    # one servo step in: along the known line to the goal's known neighbour, then the step
+    step = Roadmap(known).plan((0, 0, 0), (20, 10, 5), enter=True, step_in=True)
+    assert step[-1] == (20, 10, 5) and len(step) >= 2
+    assert sum(abs(x - y) for x, y in zip(step[-2], (20, 10, 5), strict=True)) == 1
+
+
+def test_the_goal_to_enter_is_never_passed_through() -> None:
+    known = np.zeros((60, 60, 60), dtype=bool)
+    for x in range(0, 30):
+        known[x, 5, 5] = True
+    known[10, 5, 5] = False  # the unknown goal sits on the only known corridor
+    beyond = (20, 5, 5)
+    with pytest.raises(NoPathError):
+        Roadmap(known).plan((0, 5, 5), beyond)  # the corridor is cut at the goal
+    assert Roadmap(known).plan((0, 5, 5), (10, 5, 5), enter=True) == [(10, 5, 5)]
+    assert Roadmap(known).plan((25, 5, 5), (10, 5, 5), enter=True) == [(10, 5, 5)]

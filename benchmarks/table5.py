@@ -1,0 +1,160 @@
+"""Seed 000, Table 5: robustness of programs evolved off-line and on-line, per environment.
+
+Robustness is the percentage of test runs on the emulated arm in which the best program of an
+evolution brings the end effector within 2 px of the target. Off-line programs are evolved on
+the ideal simulator over the kinematics calibrated from a few camera measurements (seed 001,
+section 3.1), on-line programs on the emulated arm through the memo; see ``_robustness.py`` for
+how. Prints one JSON line per case and per environment, a summary line, and writes the table
+into docs/results.md under "## Table 5 — robustness" beside the paper's numbers.
+
+    python benchmarks/table5.py                       # noise level 1, A-E, one arm each
+    python benchmarks/table5.py --noise 0,0.5,1,2     # how robustness moves as noise grows
+    python benchmarks/table5.py --seeds 3 --online-evaluations 4000 --vision full
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _robustness import (
+    Settings,
+    add_options,
+    by_env,
+    robustness,
+    run_all,
+    settings_from,
+    write_section,
+)
+
+PAPER = {"A": (82, 98), "B": (26, 76), "C": (82, 82), "D": (56, 60), "E": (28, 92)}
+"""Seed 000, Table 5: robustness (%) of the off-line and the on-line program."""
+PAPER_AVERAGE = (55, 82)
+TARGET_POINTS = 20.0
+"""The project aims at on-line robustness this many points above off-line, on average."""
+HEADING = "Table 5 — robustness"
+
+
+def env_rows(records: list[dict[str, Any]], noise: float) -> list[dict[str, Any]]:
+    rows = []
+    for env, cases in by_env(records, noise).items():
+        paper = PAPER.get(env, (None, None))
+        rows.append({
+            "table": 5, "env": env, "noise": noise, "arms": len(cases),
+            "test_runs": sum(len(c["tests"]["online"]) for c in cases),
+            "offline": robustness(cases, "offline"), "online": robustness(cases, "online"),
+            "paper_offline": paper[0], "paper_online": paper[1],
+            "offline_solved_in_sim": sum(c["offline"]["stop_reason"] == "solved" for c in cases),
+            "online_solved_in_memo": sum(c["online"]["stop_reason"] == "solved" for c in cases),
+            "offline_evaluations": [c["offline"]["evaluations"] for c in cases],
+            "online_evaluations": [c["online"]["evaluations"] for c in cases],
+            "online_physical_moves": [c["online"]["physical_moves"] for c in cases],
+            "online_robot_time_h": [c["online"]["robot_time_h"] for c in cases],
+            "online_wall_s": [c["online"]["wall_s"] for c in cases],
+            "same_program": [c["online"]["program"] == c["offline"]["program"] for c in cases]})
+    return rows
+
+
+def averages(rows: list[dict[str, Any]], noise: float) -> dict[str, Any]:
+    offline = statistics.fmean(r["offline"] for r in rows)
+    online = statistics.fmean(r["online"] for r in rows)
+    return {"table": 5, "summary": True, "noise": noise, "offline": offline, "online": online,
+            "difference": online - offline, "target_points": TARGET_POINTS,
+            "target_met": online - offline >= TARGET_POINTS,
+            "paper_offline": PAPER_AVERAGE[0], "paper_online": PAPER_AVERAGE[1]}
+
+
+def markdown(settings: Settings, tables: dict[float, tuple[list[dict[str, Any]], dict[str, Any]]],
+             main: float, wall_s: float, command: str) -> str:
+    rows, summary = tables[main]
+    lines = [
+        f"Robustness (% of successful test runs) at noise level {main:g}: {settings.tests} test "
+        f"runs per best program and arm, {settings.seeds} emulated arm(s) per environment, "
+        f"GP population {settings.population}, budgets {settings.offline_evaluations} "
+        f"(off-line) and {settings.online_evaluations} (on-line) evaluations.",
+        "",
+        "| env | off-line | on-line | paper off-line | paper on-line | solved in sim / memo "
+        "| on-line evaluations | on-line physical moves |",
+        "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['env']} | {r['offline']:.0f} | {r['online']:.0f} | "
+                     f"{r['paper_offline']} | {r['paper_online']} | "
+                     f"{r['offline_solved_in_sim']}/{r['arms']} / "
+                     f"{r['online_solved_in_memo']}/{r['arms']} | "
+                     f"{', '.join(map(str, r['online_evaluations']))} | "
+                     f"{', '.join(map(str, r['online_physical_moves']))} |")
+    lines.append(f"| **average** | **{summary['offline']:.0f}** | **{summary['online']:.0f}** | "
+                 f"{PAPER_AVERAGE[0]} | {PAPER_AVERAGE[1]} | | | |")
+    lines += ["", f"On-line minus off-line: {summary['difference']:+.0f} points (the paper: "
+              f"{PAPER_AVERAGE[1] - PAPER_AVERAGE[0]:+d}; the project's target: at least "
+              f"+{TARGET_POINTS:.0f}, {'met' if summary['target_met'] else 'not met'})."]
+    if len(tables) > 1:
+        lines += ["", "How robustness moves as the noise grows (averages over A-E):", "",
+                  "| noise level | off-line | on-line | on-line minus off-line |",
+                  "|---|---|---|---|"]
+        for noise in sorted(tables):
+            s = tables[noise][1]
+            lines.append(f"| {noise:g} | {s['offline']:.0f} | {s['online']:.0f} | "
+                         f"{s['difference']:+.0f} |")
+    lines += ["", _how(settings), "", f"Produced by `{command}` in {wall_s / 60:.1f} min "
+              "(cases already computed with the same settings are taken from the cache)."]
+    return "\n".join(lines)
+
+
+def _how(settings: Settings) -> str:
+    vision = ("observations are the rig's true marks with the centroid noise, imaged through "
+              "its lens and undistorted with the camera calibration (no frames rendered)"
+              if settings.vision == "model" else
+              "every observation comes from a rendered frame through the OpenCV vision")
+    return ("How: the emulated arm (`robot_agents.EmulatedRig`: servo offsets, jitter and "
+            "backlash, link lengths off nominal, lens distortion, noisy marks, uneven light, "
+            "`NoiseModel().scaled(level)`) runs in-process on a virtual clock behind the "
+            "physical arm's code path; " + vision + ". The off-line model is the ideal "
+            "simulator with the shoulder position and link lengths fitted to "
+            f"{settings.calibration_configs} camera measurements of the arm (seed 001, 3.1); "
+            "the joints' zero offsets are not calibrated, as in the paper. The on-line "
+            "evolution runs through `workers.MemoSource` with a real memo store over zenoh on "
+            "loopback; the GP (`coordinator.SteadyState`, Table 3) runs in-process. Both "
+            "evolutions of one arm start from the same seed. Each test run has its own noise "
+            "seed, every move physical.")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_options(parser)
+    args = parser.parse_args(argv)
+    settings = settings_from(args)
+    started = time.perf_counter()
+
+    def progress(record: dict[str, Any], cached: bool) -> None:
+        print(json.dumps({"case": True, "cached": cached, **record}), flush=True)
+
+    records = run_all(settings, jobs=args.jobs, fresh=args.fresh, progress=progress)
+    tables = {}
+    for noise in settings.noise:
+        rows = env_rows(records, noise)
+        for row in rows:
+            print(json.dumps(row), flush=True)
+        tables[noise] = (rows, averages(rows, noise))
+        print(json.dumps(tables[noise][1]), flush=True)
+    wall = time.perf_counter() - started
+    main_level = 1.0 if 1.0 in tables else settings.noise[0]
+    print(json.dumps({"table": 5, "done": True, "wall_s": round(wall, 1),
+                      "mode": "emulated arm in-process on a virtual clock, GP in-process, "
+                      f"memo store over zenoh on loopback, vision {settings.vision}"}))
+    if not args.no_write:
+        command = "python benchmarks/table5.py " + " ".join(argv if argv is not None
+                                                             else sys.argv[1:])
+        write_section(HEADING, markdown(settings, tables, main_level, wall, command.strip()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""How a miss reaches the unknown configuration: sync paths, the two entries, the lower bound."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from coordinator import grow
+from memo_store import MemoClient, MemoService, MemoStorage, query_stats, segment_cells
+from robot_agents import ArmObservation, Config, SimArm, parse_world
+from schemas import REACHING, free_endpoint, open_session
+from workers import MEMO_ENTRIES, MemoSource, RobotClock, evaluate, memo_space_for
+
+pytestmark = pytest.mark.integration
+
+BLOCK = """format 1
+image 320 240
+base 160 228
+target 234.9 120.1 5
+start 22 30 30
+steps 60
+obstacle 150 40 172 85
+"""
+"""A block above the shoulder, the target to its right, the arm starting left of it."""
+
+
+class WatchedArm(SimArm):
+    """The ideal arm, checking every move against the truth: nothing before a move's end may
+    collide, and only a move into a configuration the memo did not know may end in one."""
+
+    def __init__(self, client: MemoClient | None = None) -> None:
+        super().__init__(parse_world(BLOCK, name="T"), robot_id="arm-1")
+        self.client = client
+        self.moves: list[tuple[Config, Config]] = []
+
+    def move_to(self, config: Config) -> ArmObservation:
+        here = self.config
+        cells = segment_cells(here, config)
+        assert not any(self.geometry.observe(c).hit for c in cells[:-1]), (here, config)
+        obs = super().move_to(config)
+        if obs.hit and self.client is not None:
+            assert self.client.peek(config) is None, f"{here} -> {config} hit a known collision"
+        self.moves.append((here, config))
+        return obs
+
+
+class Needed:
+    """A motion source wrapper remembering every configuration requested."""
+
+    def __init__(self, source: MemoSource) -> None:
+        self.source = source
+        self.configs: set[Config] = set()
+
+    def begin(self, start: Config) -> ArmObservation:
+        self.configs.add(start)
+        return self.source.begin(start)
+
+    def move(self, current: Config, target: Config) -> ArmObservation:
+        self.configs.add(target)
+        return self.source.move(current, target)
+
+
+@pytest.fixture
+def session(tmp_path: Path) -> Iterator[Any]:
+    endpoint = free_endpoint()
+    with open_session("router", listen=[endpoint]), \
+            open_session("client", connect=[endpoint]) as store_session, \
+            open_session("client", connect=[endpoint]) as client:
+        storage = MemoStorage(tmp_path / "memo.db")
+        with MemoService(store_session, storage):
+            yield client
+        storage.close()
+
+
+def _programs(count: int, seed: int) -> list[Any]:
+    rng = np.random.default_rng(seed)
+    return [grow(REACHING, 5, rng, root_function=True) for _ in range(count)]
+
+
+@pytest.mark.parametrize("entry", MEMO_ENTRIES)
+def test_every_needed_configuration_is_observed_once_and_only_those(session: Any,
+                                                                    entry: str) -> None:
+    """The space's entries are the run's lower bound: one per distinct configuration needed."""
+    robot = WatchedArm()
+    with MemoClient(session, memo_space_for(robot)) as client:
+        robot.client = client
+        source = MemoSource(robot, client, RobotClock(), entry=entry)
+        needed = Needed(source)
+        for program in _programs(40, seed=11):
+            evaluate(program, needed, robot.world.start, 60)
+        assert source.flush()
+        stats = query_stats(session)["spaces"][client.spec.name]
+    assert stats["entries"] == len(needed.configs)
+    assert stats["physical_moves"] == stats["misses"] == stats["entries"]
+    assert len(robot.moves) == stats["physical_moves"] + stats["sync_moves"] - 1  # 1: reset
+    assert any(robot.geometry.observe(c).hit for _, c in robot.moves)  # collisions were met
+
+
+def test_a_line_entry_needs_no_sync_move_when_the_robot_sees_the_miss(session: Any) -> None:
+    robot = WatchedArm()
+    start = robot.world.start
+    a, b = (start[0] + 1, start[1], start[2]), (start[0], start[1] + 1, start[2])
+    with MemoClient(session, memo_space_for(robot)) as client:
+        line = MemoSource(robot, client, entry="line")
+        line.begin(start)
+        line.move(start, a)
+        line.move(a, start)        # a hit: the robot stays at a
+        line.move(start, b)        # a -> b passes a corner only: straight in
+        assert line.flush()
+    assert line.totals.sync_moves == 0 and line.totals.physical_moves == 3
+    assert robot.moves[-1] == (a, b)
+
+
+def test_a_step_entry_steps_in_from_a_known_neighbour(session: Any) -> None:
+    robot = WatchedArm()
+    start = robot.world.start
+    a, b = (start[0] + 1, start[1], start[2]), (start[0], start[1] + 1, start[2])
+    with MemoClient(session, memo_space_for(robot)) as client:
+        step = MemoSource(robot, client)
+        assert step.entry == "step"
+        step.begin(start)
+        step.move(start, a)
+        step.move(a, start)
+        step.move(start, b)        # only start, next to b, is known: back there, then the step
+        assert step.flush()
+    assert step.totals.sync_moves == 1 and robot.moves[-2:] == [(a, start), (start, b)]
+
+
+def test_an_unknown_entry_is_refused(session: Any) -> None:
+    robot = WatchedArm()
+    with MemoClient(session, memo_space_for(robot)) as client, \
+            pytest.raises(ValueError, match="step, line"):
+        MemoSource(robot, client, entry="jump")
