@@ -82,6 +82,12 @@ class ProcessFleet:
         with open_session("client", connect=[self.endpoint]) as session:
             wait_for_store(session, timeout_s=20.0)
 
+    def memo_stats(self) -> dict[str, Any]:
+        from memo_store import query_stats
+
+        with open_session("client", connect=[self.endpoint]) as session:
+            return query_stats(session)
+
     def memo_worker_args(self, name: str) -> tuple[str, ...]:
         return ("--memo", "--journal-dir", str(self.workdir / "journals" / name))
 

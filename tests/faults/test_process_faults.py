@@ -65,3 +65,28 @@ def test_stopped_worker_loses_its_leases_then_continues(tmp_path: Path) -> None:
     finally:
         fleet.close()
 
+
+
+def test_memo_store_killed_then_restarted_during_an_online_run(tmp_path: Path) -> None:
+    fleet = ProcessFleet(tmp_path, steps=150, budget=240)
+    try:
+        fleet.start_router()
+        fleet.start_memo()
+        fleet.start_coordinator()
+        for name in ("w0", "w1"):
+            fleet.start_worker(name, *fleet.memo_worker_args(name))
+        fleet.wait_evaluations(80)
+        fleet.signal("memo", signal.SIGKILL)
+        time.sleep(1.0)
+        fleet.start_memo()
+        summary = fleet.summary()
+        assert summary["evaluations"] == 240
+        assert_nothing_lost_or_doubled(fleet, summary)
+        for name in ("w0", "w1"):
+            fleet.procs[name].wait(60)
+        totals = fleet.memo_stats()["totals"]
+        # Every physical and sync move made one observation; all reached the store once.
+        assert totals["observations"] == totals["physical_moves"] + totals["sync_moves"] > 0
+        assert totals["hits"] + totals["misses"] == totals["lookups"]
+    finally:
+        fleet.close()
