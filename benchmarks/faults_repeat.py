@@ -46,28 +46,59 @@ def stop_worker(fleet: ProcessFleet) -> None:
     fleet.signal("w0", signal.SIGCONT)
 
 
+def kill_memo(fleet: ProcessFleet) -> None:
+    fleet.wait_evaluations(80)
+    fleet.signal("memo", signal.SIGKILL)
+    time.sleep(1.0)
+    fleet.start_memo()
+
+
 FAULTS: dict[str, tuple[Callable[[ProcessFleet], None], float, int]] = {
     "worker_kill9": (kill_worker, 30.0, 2),
     "coordinator_kill9_resume": (kill_coordinator, 30.0, 2),
     "router_kill9_restart": (kill_router, 30.0, 2),
     "worker_sigstop_past_lease": (stop_worker, 1.5, 1),
+    "memo_kill9_restart_online": (kill_memo, 30.0, 2),
 }
 """fault -> (injection, lease s, workers started before it)"""
 
 
+def _start(fleet: ProcessFleet, workers: int, online: bool) -> None:
+    if not online:
+        fleet.start_all(workers)
+        return
+    fleet.start_router()
+    fleet.start_memo()
+    fleet.start_coordinator()
+    for index in range(workers):
+        fleet.start_worker(f"w{index}", *fleet.memo_worker_args(f"w{index}"))
+
+
+def _observations_lost(fleet: ProcessFleet, workers: int) -> int:
+    """Each physical or sync move made one observation; the store must hold each once."""
+    for index in range(workers):
+        fleet.procs[f"w{index}"].wait(60)
+    totals = fleet.memo_stats()["totals"]
+    return int(totals["physical_moves"] + totals["sync_moves"] - totals["observations"])
+
+
 def repeat(name: str, times: int, budget: int) -> dict[str, object]:
     inject, lease_s, workers = FAULTS[name]
-    completed = lost = doubled = injected = 0
+    completed = lost = doubled = injected = observations_lost = 0
     failures: list[str] = []
     for _ in range(times):
         with tempfile.TemporaryDirectory() as tmp:
-            fleet = ProcessFleet(Path(tmp), budget=budget, lease_s=lease_s)
+            online = name.endswith("online")
+            fleet = ProcessFleet(Path(tmp), budget=budget, lease_s=lease_s,
+                                 steps=150 if online else 3000)
             try:
-                fleet.start_all(workers)
+                _start(fleet, workers, online)
                 inject(fleet)
                 injected += 1
                 summary = fleet.summary()
                 counts = fleet.ledger_counts(summary)
+                if online:
+                    observations_lost += _observations_lost(fleet, workers)
                 completed += summary["evaluations"] == budget
                 lost += counts["lost"] + (budget - counts["completed"])
                 doubled += counts["inserted_twice"]
@@ -77,6 +108,7 @@ def repeat(name: str, times: int, budget: int) -> dict[str, object]:
                 fleet.close()
     return {"fault": name, "repeats": times, "faults_injected": injected,
             "runs_completed": completed, "evaluations_lost": lost, "inserted_twice": doubled,
+            "observations_lost": observations_lost if name.endswith("online") else None,
             "failures": failures}
 
 
