@@ -127,13 +127,18 @@ class Timing:
     """Repetitions measured."""
 
 
-def time_calls(work: Callable[[], object], repeats: int) -> Timing:
-    """Run ``work`` ``repeats`` times and time each run with ``perf_counter``."""
+def time_calls(work: Callable[[], object], repeats: int,
+               clock: Callable[[], float] = time.perf_counter) -> Timing:
+    """Run ``work`` ``repeats`` times and time each run with ``clock``.
+
+    ``time.process_time`` counts only this process's CPU time, so a single-threaded workload
+    measures the same on a machine busy with other work.
+    """
     times = []
     for _ in range(repeats):
-        started = time.perf_counter()
+        started = clock()
         work()
-        times.append(time.perf_counter() - started)
+        times.append(clock() - started)
     return Timing(min(times), statistics.median(times), repeats)
 
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import multiprocessing as mp
 import os
@@ -75,6 +76,7 @@ __all__ = [
     "RESULTS_MD",
     "Settings",
     "add_options",
+    "compare_vision",
     "run_all",
     "settings_from",
     "write_section",
@@ -82,7 +84,7 @@ __all__ = [
 
 RESULTS_MD = Path(__file__).resolve().parent.parent / "docs" / "results.md"
 """The results page the tables are written into."""
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 """Bumped whenever the experiment changes what it computes."""
 
 
@@ -104,8 +106,9 @@ class Settings:
     """GP population, programs (Table 3)."""
     offline_evaluations: int = 10_000
     """Evaluation budget of the off-line evolution, evaluations."""
-    online_evaluations: int = 2_000
-    """Evaluation budget of the on-line evolution, evaluations."""
+    online_evaluations: int = 10_000
+    """Evaluation budget of the on-line evolution, evaluations (most runs end sooner, solved
+    or after 10 generation-equivalents without progress, as Table 3 says)."""
     calibration_configs: int = 6
     """Configurations measured for the kinematic calibration."""
     vision: str = "model"
@@ -208,6 +211,38 @@ def build_arm(world: World, noise: float, seed: int, vision: str) -> PhysicalArm
     settings = PhysicalSettings(move_ms=1000.0, reset_ms=2000.0)
     kind = MeasuredArm if vision == "model" else FullVisionArm
     return kind(rig, calibration, settings, seed)
+
+
+def compare_vision(env: str, noise: float, seed: int, configs: int = 40) -> dict[str, Any]:
+    """How far the measured marks (``vision="model"``) lie from what the OpenCV vision reads
+    in rendered frames of the same arm at the same moments: both over ``configs`` random
+    configurations the ideal model says are free."""
+    world = load_world(env)
+    arm = build_arm(world, noise, seed, "full")
+    model = MeasuredArm(arm.rig, arm.calibration, arm.settings, seed)  # type: ignore[attr-defined]
+    rng = np.random.default_rng(seed)
+    ideal = ArmGeometry(world)
+    arm.reset()
+    errors, hits_agree, tried = [], 0, 0
+    while tried < configs:
+        config = tuple(int(v) for v in rng.integers(0, 60, 3))
+        if ideal.observe(config).hit:
+            continue
+        tried += 1
+        try:
+            seen = arm.move_to(config)  # type: ignore[arg-type]
+        except RobotError:
+            arm.reset()
+            continue
+        measured = model._observe(config)  # type: ignore[arg-type]
+        if seen.hit:  # the arm moved back: compare where it stands now
+            seen, measured = arm.sense(), model._observe(arm.config)
+        errors.append(float(np.hypot(*(np.array(seen.points) - np.array(measured.points)).T).max()))
+        hits_agree += seen.hit == measured.hit
+    return {"check": "vision", "env": env, "noise": noise, "configs": len(errors),
+            "max_mark_difference_px": round(max(errors), 3),
+            "mean_max_mark_difference_px": round(statistics.fmean(errors), 3),
+            "hit_agreement": hits_agree / len(errors)}
 
 
 # -- 1. kinematic calibration -----------------------------------------------------------------
@@ -346,6 +381,7 @@ def test_runs(arm: PhysicalArm, program_text: str, client: MemoClient, tests: in
     for index in range(tests):
         arm.reseed(seed * 1000 + index + 1)  # type: ignore[attr-defined]
         probe = MemoProbe(arm, client)
+        record: dict[str, Any]
         try:
             outcome = evaluate(program, probe, arm.world.start, arm.world.steps)
             record = {"success": outcome.solved, "distance": round(outcome.distance, 3)}
@@ -362,6 +398,8 @@ def test_runs(arm: PhysicalArm, program_text: str, client: MemoClient, tests: in
 def run_case(env: str, noise: float, seed: int, settings: Settings) -> dict[str, Any]:
     """Calibrate, evolve off-line and on-line, test both programs; one JSON-ready record."""
     started = time.perf_counter()
+    # the store warns of every observation that disagrees with its entry: noise, counted below
+    logging.getLogger("memo_store").setLevel(logging.ERROR)
     world = load_world(env)
     arm = build_arm(world, noise, seed, settings.vision)
     fitted, fit = fit_kinematics(arm, world, settings.calibration_configs)
@@ -376,6 +414,7 @@ def run_case(env: str, noise: float, seed: int, settings: Settings) -> dict[str,
             source = MemoSource(arm, client, RobotClock(move_s=1.0))
             online = evolve_online(arm, source, settings, seed)
             source.flush()
+            online["disagreements"] = len(storage.disagreements_of(client.spec.name))
             tested = time.perf_counter()
             tests = {"online": test_runs(arm, online["program"], client, settings.tests, seed),
                      "offline": test_runs(arm, offline["program"], client, settings.tests,

@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", default="A", help="world sent with the jobs (default A)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4, 8])
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 32])
-    parser.add_argument("--jobs", type=int, default=3000, help="jobs per configuration")
+    parser.add_argument("--jobs", type=int, default=2000, help="jobs per configuration")
     parser.add_argument("--population", type=int, default=200)
     parser.add_argument("--checkpoint-s", type=float, default=2.0,
                         help="coordinator checkpoint interval (default 2 s, as shipped)")

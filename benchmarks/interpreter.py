@@ -3,7 +3,8 @@
 Both sides run the same program texts (grow, depth 4, fixed seed) in this process, on one
 shared :class:`robot_agents.ArmGeometry` whose observation cache is warmed by one untimed pass,
 so the timing is of interpretation alone. Before timing, every program's fitness and move count
-must agree between the two sides.
+must agree between the two sides. Times are CPU time of this process (``time.process_time``),
+the least of alternating rounds, so other work on the machine changes them little.
 
 * ``parsed``: programs already held as objects (``schemas.Program`` / DEAP ``PrimitiveTree``),
   as in a GP loop; each evaluation compiles the tree and runs it.
@@ -19,6 +20,7 @@ import argparse
 import cProfile
 import pstats
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -120,11 +122,11 @@ def measure(world: World, count: int, repeats: int, seed: int) -> list[dict[str,
 
 
 def _alternate(ours: Workload, theirs: Workload, repeats: int) -> tuple[float, float]:
-    """Best time of each side over ``repeats`` alternating rounds, s."""
+    """Least CPU time of each side over ``repeats`` alternating rounds, s."""
     best_ours = best_theirs = float("inf")
     for _ in range(repeats):
-        best_ours = min(best_ours, time_calls(ours, 1).best_s)
-        best_theirs = min(best_theirs, time_calls(theirs, 1).best_s)
+        best_ours = min(best_ours, time_calls(ours, 1, time.process_time).best_s)
+        best_theirs = min(best_theirs, time_calls(theirs, 1, time.process_time).best_s)
     return best_ours, best_theirs
 
 

@@ -175,7 +175,27 @@ def markdown(by_entry: dict[str, list[dict[str, Any]]], headline: str, move_s: f
     if len(by_entry) > 1:
         lines += ["", "Measured with " + ", ".join(f"`{_command(rs)}`"
                                                    for rs in by_entry.values()) + "."]
+    lines += ["", _targets_text(rows[-1], headline)]
     return "\n".join(lines) + "\n"
+
+
+def _targets_text(average: dict[str, Any], entry: str) -> str:
+    met = targets_met(average)
+    verdict = {True: "met", False: "not met"}
+    return (
+        f"Targets (memo entry `{entry}`, averages over A-E): speed-up at least "
+        f"{TARGETS['speedup']:g}x: {average['speedup']:.1f}x, {verdict[met['speedup']]}; "
+        f"robot moves within {TARGETS['moves_over_lower_bound']:g}x of the lower bound: "
+        f"{average['moves_over_lower_bound']:.3f}, "
+        f"{verdict[met['moves_over_lower_bound']]}; memory used at most "
+        f"{TARGETS['memory_used_pct']:g} %: {average['memory_used_pct']:.2f} %, "
+        f"{verdict[met['memory_used_pct']]}. No memo can beat the lower bound, so a run's "
+        "speed-up is at most its *speed-up at the bound* (look-ups over distinct "
+        "configurations needed), and its memory used is the bound over the capacity: both are "
+        "set by how many distinct configurations the GP's programs visit before the run ends "
+        "(a run solved in its first generation, as in A, has few look-ups per configuration), "
+        "not by how the memo stores or reaches them. What the memo decides is the gap "
+        "between the moves and the bound: the sync moves.")
 
 
 def write_section(text: str, path: Path = RESULTS, heading: str = HEADING) -> None:

@@ -5,11 +5,13 @@ evolution brings the end effector within 2 px of the target. Off-line programs a
 the ideal simulator over the kinematics calibrated from a few camera measurements (seed 001,
 section 3.1), on-line programs on the emulated arm through the memo; see ``_robustness.py`` for
 how. Prints one JSON line per case and per environment, a summary line, and writes the table
-into docs/results.md under "## Table 5 — robustness" beside the paper's numbers.
+into docs/results.md under "## Table 5 — robustness" beside the paper's numbers (several
+noise levels: under "## Table 5 — robustness as the noise grows").
 
     python benchmarks/table5.py                       # noise level 1, A-E, one arm each
     python benchmarks/table5.py --noise 0,0.5,1,2     # how robustness moves as noise grows
-    python benchmarks/table5.py --seeds 3 --online-evaluations 4000 --vision full
+    python benchmarks/table5.py --seeds 3             # three arms per environment
+    python benchmarks/table5.py --vision full         # frames through the OpenCV vision (slow)
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from _robustness import (
     Settings,
     add_options,
     by_env,
+    compare_vision,
     robustness,
     run_all,
     settings_from,
@@ -40,6 +43,7 @@ PAPER_AVERAGE = (55, 82)
 TARGET_POINTS = 20.0
 """The project aims at on-line robustness this many points above off-line, on average."""
 HEADING = "Table 5 — robustness"
+SWEEP_HEADING = "Table 5 — robustness as the noise grows"
 
 
 def env_rows(records: list[dict[str, Any]], noise: float) -> list[dict[str, Any]]:
@@ -71,41 +75,74 @@ def averages(rows: list[dict[str, Any]], noise: float) -> dict[str, Any]:
             "paper_offline": PAPER_AVERAGE[0], "paper_online": PAPER_AVERAGE[1]}
 
 
-def markdown(settings: Settings, tables: dict[float, tuple[list[dict[str, Any]], dict[str, Any]]],
-             main: float, wall_s: float, command: str) -> str:
-    rows, summary = tables[main]
+def markdown(settings: Settings, rows: list[dict[str, Any]], summary: dict[str, Any],
+             cases_s: float, command: str, checks: list[dict[str, Any]]) -> str:
+    """The table at one noise level, beside the paper's."""
     lines = [
-        f"Robustness (% of successful test runs) at noise level {main:g}: {settings.tests} test "
-        f"runs per best program and arm, {settings.seeds} emulated arm(s) per environment, "
-        f"GP population {settings.population}, budgets {settings.offline_evaluations} "
-        f"(off-line) and {settings.online_evaluations} (on-line) evaluations.",
+        f"Robustness (% of successful test runs) at noise level {summary['noise']:g}: "
+        f"{settings.tests} test runs per best program and arm, {settings.seeds} emulated "
+        f"arm(s) per environment, GP population {settings.population}, budgets "
+        f"{settings.offline_evaluations} (off-line) and {settings.online_evaluations} (on-line) "
+        "evaluations.",
         "",
         "| env | off-line | on-line | paper off-line | paper on-line | solved in sim / memo "
-        "| on-line evaluations | on-line physical moves |",
+        "| evaluations off-line / on-line | on-line physical moves |",
         "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['env']} | {r['offline']:.0f} | {r['online']:.0f} | "
                      f"{r['paper_offline']} | {r['paper_online']} | "
                      f"{r['offline_solved_in_sim']}/{r['arms']} / "
                      f"{r['online_solved_in_memo']}/{r['arms']} | "
-                     f"{', '.join(map(str, r['online_evaluations']))} | "
-                     f"{', '.join(map(str, r['online_physical_moves']))} |")
+                     f"{_joined(r['offline_evaluations'])} / "
+                     f"{_joined(r['online_evaluations'])} | "
+                     f"{_joined(r['online_physical_moves'])} |")
     lines.append(f"| **average** | **{summary['offline']:.0f}** | **{summary['online']:.0f}** | "
                  f"{PAPER_AVERAGE[0]} | {PAPER_AVERAGE[1]} | | | |")
     lines += ["", f"On-line minus off-line: {summary['difference']:+.0f} points (the paper: "
               f"{PAPER_AVERAGE[1] - PAPER_AVERAGE[0]:+d}; the project's target: at least "
-              f"+{TARGET_POINTS:.0f}, {'met' if summary['target_met'] else 'not met'})."]
-    if len(tables) > 1:
-        lines += ["", "How robustness moves as the noise grows (averages over A-E):", "",
-                  "| noise level | off-line | on-line | on-line minus off-line |",
-                  "|---|---|---|---|"]
-        for noise in sorted(tables):
-            s = tables[noise][1]
-            lines.append(f"| {noise:g} | {s['offline']:.0f} | {s['online']:.0f} | "
-                         f"{s['difference']:+.0f} |")
-    lines += ["", _how(settings), "", f"Produced by `{command}` in {wall_s / 60:.1f} min "
-              "(cases already computed with the same settings are taken from the cache)."]
+              f"+{TARGET_POINTS:.0f}, {'met' if summary['target_met'] else 'not met'}).",
+              "", _how(settings)]
+    if checks:
+        worst = max(c["max_mark_difference_px"] for c in checks)
+        mean = statistics.fmean(c["mean_max_mark_difference_px"] for c in checks)
+        agree = statistics.fmean(c["hit_agreement"] for c in checks)
+        lines += ["", f"The measured marks against the OpenCV vision on rendered frames of the "
+                  f"same arm ({sum(c['configs'] for c in checks)} configurations over "
+                  f"{', '.join(c['env'] for c in checks)}): the farthest of the four marks "
+                  f"{mean:.2f} px apart on average, {worst:.2f} px at most (each side with its "
+                  f"own 0.3 px centroid noise); hit flags agree in {100 * agree:.0f}%."]
+    lines += ["", _produced(command, cases_s)]
     return "\n".join(lines)
+
+
+def sweep_markdown(settings: Settings,
+                   tables: dict[float, tuple[list[dict[str, Any]], dict[str, Any]]],
+                   cases_s: float, command: str) -> str:
+    """Robustness per environment and on average at each noise level."""
+    envs = [r["env"] for r in next(iter(tables.values()))[0]]
+    lines = [f"Robustness (%, off-line / on-line) as the noise grows: level 0 is the ideal arm, "
+             f"1 the NoiseModel magnitudes. {settings.tests} test runs per program and arm, "
+             f"{settings.seeds} arm(s) per environment, budgets {settings.offline_evaluations} "
+             f"(off-line) and {settings.online_evaluations} (on-line) evaluations.", "",
+             "| noise level | " + " | ".join(envs) + " | average | on-line minus off-line |",
+             "|---|" + "---|" * (len(envs) + 2)]
+    for noise in sorted(tables):
+        rows, summary = tables[noise]
+        cells = [f"{r['offline']:.0f} / {r['online']:.0f}" for r in rows]
+        lines.append(f"| {noise:g} | " + " | ".join(cells) + f" | {summary['offline']:.0f} / "
+                     f"{summary['online']:.0f} | {summary['difference']:+.0f} |")
+    lines += ["", _produced(command, cases_s)]
+    return "\n".join(lines)
+
+
+def _joined(values: list[Any]) -> str:
+    return ", ".join(map(str, values))
+
+
+def _produced(command: str, cases_s: float) -> str:
+    return (f"Produced by `{command}` (cases shared with the other table are taken from the "
+            f"cache); the cases took {cases_s / 60:.1f} min of process time in all, in "
+            "parallel processes on the shared 2-core machine.")
 
 
 def _how(settings: Settings) -> str:
@@ -129,6 +166,9 @@ def _how(settings: Settings) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_options(parser)
+    parser.add_argument("--check-vision", type=int, default=0, metavar="N",
+                        help="also compare the measured marks with the OpenCV vision on "
+                        "rendered frames at N configurations per environment")
     args = parser.parse_args(argv)
     settings = settings_from(args)
     started = time.perf_counter()
@@ -137,6 +177,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"case": True, "cached": cached, **record}), flush=True)
 
     records = run_all(settings, jobs=args.jobs, fresh=args.fresh, progress=progress)
+    checks = [compare_vision(env, settings.noise[0], settings.first_seed, args.check_vision)
+              for env in (settings.envs if args.check_vision else ())]
+    for check in checks:
+        print(json.dumps(check), flush=True)
     tables = {}
     for noise in settings.noise:
         rows = env_rows(records, noise)
@@ -145,14 +189,20 @@ def main(argv: list[str] | None = None) -> int:
         tables[noise] = (rows, averages(rows, noise))
         print(json.dumps(tables[noise][1]), flush=True)
     wall = time.perf_counter() - started
-    main_level = 1.0 if 1.0 in tables else settings.noise[0]
+    cases_s = sum(r["wall_s"] for r in records)
     print(json.dumps({"table": 5, "done": True, "wall_s": round(wall, 1),
+                      "cases_process_s": round(cases_s, 1),
                       "mode": "emulated arm in-process on a virtual clock, GP in-process, "
                       f"memo store over zenoh on loopback, vision {settings.vision}"}))
     if not args.no_write:
-        command = "python benchmarks/table5.py " + " ".join(argv if argv is not None
-                                                             else sys.argv[1:])
-        write_section(HEADING, markdown(settings, tables, main_level, wall, command.strip()))
+        command = ("python benchmarks/table5.py " + " ".join(argv if argv is not None
+                                                              else sys.argv[1:])).strip()
+        if len(tables) == 1:
+            rows, summary = next(iter(tables.values()))
+            write_section(HEADING, markdown(settings, rows, summary, cases_s, command,
+                                            checks))
+        else:
+            write_section(SWEEP_HEADING, sweep_markdown(settings, tables, cases_s, command))
     return 0
 
 

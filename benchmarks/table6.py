@@ -24,7 +24,6 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _robustness import (
-    Settings,
     add_options,
     by_env,
     mean_or_none,
@@ -37,6 +36,7 @@ PAPER = {"A": (15, 140), "B": (81, 112), "C": (63, 214), "D": (27, 83), "E": (33
 """Seed 000, Table 6: average moves to configurations not in the memory, success / failure."""
 PAPER_AVERAGE = (44, 130)
 HEADING = "Table 6 — configurations not in the memory"
+SWEEP_HEADING = "Table 6 — configurations not in the memory as the noise grows"
 
 
 def split(cases: list[dict[str, Any]], kind: str) -> tuple[list[int], list[int]]:
@@ -86,14 +86,14 @@ def _cell(value: float | None, runs: int) -> str:
     return "–" if value is None else f"{value:.1f} ({runs})"
 
 
-def markdown(settings: Settings, rows: list[dict[str, Any]], total: dict[str, Any],
-             noise: float, wall_s: float, command: str,
-             levels: dict[float, dict[str, Any]]) -> str:
+def markdown(rows: list[dict[str, Any]], total: dict[str, Any], cases_s: float,
+             command: str) -> str:
+    """The table at one noise level, beside the paper's."""
     lines = [
         f"Average number of requested configurations not found in the memory built by the "
         f"on-line evolution, in the successful and in the failed test runs of its best program "
-        f"(noise level {noise:g}; the number of runs in brackets; – where there was no such "
-        "run). Settings as in Table 5.",
+        f"(noise level {total['noise']:g}; the number of runs in brackets; – where there was no "
+        "such run). Settings and runs as in Table 5.",
         "",
         "| env | success | failure | paper success | paper failure |",
         "|---|---|---|---|---|"]
@@ -105,19 +105,29 @@ def markdown(settings: Settings, rows: list[dict[str, Any]], total: dict[str, An
                  f" | **{_cell(total['average_failure'], total['failure_runs'])}** | "
                  f"{PAPER_AVERAGE[0]} | {PAPER_AVERAGE[1]} |")
     off_s, off_f = total["pooled_offline_success"], total["pooled_offline_failure"]
-    lines += ["", "The off-line programs' test runs against the same memory: "
+    lines += ["", "Averages over environments of the per-environment means. The off-line "
+              "programs' test runs against the same memory: "
               f"{_fmt(off_s)} in successful, {_fmt(off_f)} in failed runs (pooled over the "
-              "environments)."]
-    if len(levels) > 1:
-        lines += ["", "As the noise grows (pooled over A-E, on-line programs):", "",
-                  "| noise level | success | failure |", "|---|---|---|"]
-        for level in sorted(levels):
-            t = levels[level]
-            lines.append(f"| {level:g} | {_cell(t['pooled_success'], t['success_runs'])} | "
-                         f"{_cell(t['pooled_failure'], t['failure_runs'])} |")
-    lines += ["", f"Produced by `{command}` in {wall_s / 60:.1f} min (cases shared with Table 5 "
-              "are taken from the cache)."]
+              "environments).", "", _produced(command, cases_s)]
     return "\n".join(lines)
+
+
+def sweep_markdown(levels: dict[float, dict[str, Any]], cases_s: float, command: str) -> str:
+    lines = ["Configurations not found in the memory as the noise grows (on-line programs, "
+             "pooled over the environments; runs in brackets):", "",
+             "| noise level | success | failure |", "|---|---|---|"]
+    for level in sorted(levels):
+        t = levels[level]
+        lines.append(f"| {level:g} | {_cell(t['pooled_success'], t['success_runs'])} | "
+                     f"{_cell(t['pooled_failure'], t['failure_runs'])} |")
+    lines += ["", _produced(command, cases_s)]
+    return "\n".join(lines)
+
+
+def _produced(command: str, cases_s: float) -> str:
+    return (f"Produced by `{command}` (cases shared with the other table are taken from the "
+            f"cache); the cases took {cases_s / 60:.1f} min of process time in all, in "
+            "parallel processes on the shared 2-core machine.")
 
 
 def _fmt(value: float | None) -> str:
@@ -147,18 +157,23 @@ def main(argv: list[str] | None = None) -> int:
         tables[noise] = rows
         print(json.dumps(levels[noise]), flush=True)
     wall = time.perf_counter() - started
+    cases_s = sum(r["wall_s"] for r in records)
     main_level = 1.0 if 1.0 in tables else settings.noise[0]
     s, f = levels[main_level]["average_success"], levels[main_level]["average_failure"]
     ratio = f / s if s and f is not None else None
     print(json.dumps({"table": 6, "done": True, "wall_s": round(wall, 1),
+                      "cases_process_s": round(cases_s, 1),
                       "failure_over_success": ratio, "paper_failure_over_success": 130 / 44,
                       "mode": "emulated arm in-process on a virtual clock, GP in-process, "
                       f"memo store over zenoh on loopback, vision {settings.vision}"}))
     if not args.no_write:
-        command = "python benchmarks/table6.py " + " ".join(argv if argv is not None
-                                                             else sys.argv[1:])
-        write_section(HEADING, markdown(settings, tables[main_level], levels[main_level],
-                                        main_level, wall, command.strip(), levels))
+        command = ("python benchmarks/table6.py " + " ".join(argv if argv is not None
+                                                              else sys.argv[1:])).strip()
+        if len(tables) == 1:
+            write_section(HEADING, markdown(tables[main_level], levels[main_level], cases_s,
+                                            command))
+        else:
+            write_section(SWEEP_HEADING, sweep_markdown(levels, cases_s, command))
     return 0
 
 

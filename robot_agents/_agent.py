@@ -28,7 +28,7 @@ import numpy as np
 from ._calibration import CameraCalibration, calibrate_camera, collect_board_views
 from ._errors import CalibrationError, RobotIOError, VisionError
 from ._maestro import Maestro
-from ._physical import CameraSource, PhysicalArm, PhysicalSettings, VideoCaptureCamera
+from ._physical import CameraSource, Clock, PhysicalArm, PhysicalSettings, VideoCaptureCamera
 from ._serial_base import SerialServoDriver, ServoDriver
 from ._servo_map import ServoMap
 from ._ssc32 import SSC32
@@ -128,9 +128,9 @@ class AgentArm(PhysicalArm):
 
     def __init__(self, world: World, driver: ServoDriver, camera: CameraSource,
                  calibration: CameraCalibration, *, robot_id: str = "arm-0",
-                 settings: PhysicalSettings | None = None) -> None:
+                 settings: PhysicalSettings | None = None, clock: Clock | None = None) -> None:
         super().__init__(world, driver, camera, calibration, robot_id=robot_id,
-                         settings=settings)
+                         settings=settings, clock=clock)
         self.invalid_frames = 0
         """Frames in which the vision could not find the arm (each one retried)."""
         self.halted: str | None = None

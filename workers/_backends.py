@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from memo_store import MemoClient
+from memo_store import MemoClient, NoPathError
 from robot_agents import ArmGeometry, ArmRobot, RobotIOError, VisionError, World, parse_world
 from schemas import Job, JobBatch, Keys, Program, Result
 
@@ -127,6 +127,8 @@ class MemoBackend(Backend):
                                bound.robot.world.start, batch.budget)
         except (RobotIOError, VisionError) as exc:
             raise self._failed(bound, job, exc) from exc
+        except NoPathError as exc:
+            raise self._unreachable(bound, job, exc) from exc
         except BaseException:
             bound.robot.stop()
             bound.source.abort_evaluation()
@@ -151,6 +153,21 @@ class MemoBackend(Backend):
                   "discarded: %s", robot, job.job_id, moves, exc)
         return EvaluationFailed(f"robot {robot} failed during job {job.job_id} (servos told to "
                                 f"stop, nothing of the job written to the memo): {exc}")
+
+    def _unreachable(self, bound: _Bound, job: Job, exc: NoPathError) -> EvaluationFailed:
+        """The memo knew no free way to where the program virtually was: discard the
+        evaluation, send the robot to the world's start (from where the program's own path
+        leads on) and give the job back; the robot itself is fine."""
+        bound.source.abort_evaluation()
+        robot = bound.robot.describe().robot_id
+        try:
+            bound.robot.reset()
+        except (RobotIOError, VisionError) as failure:
+            return self._failed(bound, job, failure)
+        log.warning("robot %s: job %s handed back, no known-free path: %s", robot, job.job_id,
+                    exc)
+        return EvaluationFailed(f"robot {robot} could not follow job {job.job_id} (nothing of "
+                                f"it written to the memo): {exc}", fatal=False)
 
     def close(self) -> None:
         """Hand every count and observation to the store, then release robots."""

@@ -171,8 +171,9 @@ def test_unreadable_frames_are_retried_and_never_reach_the_memo(
                             flaky.server.url("camera"), fleet.tmp / "camera.json",
                             "--calibrate-from", emulator.info["calibration"],
                             "--space", "glitchy")
-        wait_for(lambda: (s := space_stats(client, "glitchy")) and s["lookups"], 120,
-                 "the agent's first evaluation in the memo")
+        # every third frame is black: over a score of frames read some must have been
+        wait_for(lambda: (s := space_stats(client, "glitchy")) and s["physical_moves"] >= 20,
+                 150, "twenty physical moves of the agent in the memo")
         fleet.kill(agent, signal.SIGTERM)
     finally:
         flaky.close()

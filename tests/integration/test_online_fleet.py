@@ -87,3 +87,18 @@ def test_memo_stats_reads_the_same_from_the_fleet_store(
     totals = {key: value for key, value in body["totals"].items() if key != "spaces"}
     assert totals == {key: value for key, value in summary["memo"].items() if key != "spaces"}
     assert body["spaces"] == summary["memo"]["spaces"]
+
+
+def test_memo_per_worker_gives_each_worker_its_own_space(tmp_path: Path) -> None:
+    done = _cli("up", "--task", "reaching", "--env", "A", "--seed", "2", "--online",
+                "--listen", "auto", "--population", "20", "--workers", "2",
+                "--memo-per-worker", "--memo-entry", "line", "--move-s", str(MOVE_S),
+                "--run", "own-a",
+                "--runs-dir", str(tmp_path), "--json", "--quiet", timeout=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    memo = json.loads(done.stdout.strip().splitlines()[-1])["memo"]
+    assert sorted(memo["spaces"]) == ["own-a-w0", "own-a-w1"]
+    for space in memo["spaces"].values():
+        _check_adds_up(space)
+    assert memo["entries"] == sum(s["entries"] for s in memo["spaces"].values())
+    assert memo["lookups"] == sum(s["lookups"] for s in memo["spaces"].values())

@@ -129,3 +129,20 @@ def test_robots_given_one_space_name_share_it(session: Any, tmp_path: Path) -> N
     a.close()
     b.close()
     assert stats_of(session, "lab-arms")["physical"] is True
+
+
+def test_no_known_free_path_hands_the_job_back_and_homes_the_robot(session: Any) -> None:
+    robot = Arm("arm-1")
+    backend = MemoBackend(session, lambda world: robot)
+    jobs = batch(WALK, WALK_BACK)
+    backend.evaluate(jobs, jobs.jobs[0])
+    committed = stats_of(session, backend.space)
+    robot.move_to((20, 30, 30))  # moved by hand where the memo knows nothing around
+    with pytest.raises(EvaluationFailed, match=r"could not follow job r\.1") as failure:
+        backend.evaluate(jobs, jobs.jobs[1])
+    assert not failure.value.fatal  # the robot is fine: the worker goes on
+    assert robot.config == robot.world.start
+    assert stats_of(session, backend.space)["lookups"] == committed["lookups"]
+    again = backend.evaluate(jobs, jobs.jobs[1])  # from the start the program's path leads on
+    assert again.moves > 0
+    backend.close()

@@ -1,0 +1,42 @@
+"""The simulator's fast path (closure state, cycle skipping) against the general interpreter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coordinator import grow
+from robot_agents import ArmGeometry, ArmObservation, Config, load_world
+from schemas import REACHING
+from workers import GeometrySource, evaluate
+
+
+class PlainSource:
+    """The same observations through the general MotionSource path (no fast path)."""
+
+    def __init__(self, geometry: ArmGeometry) -> None:
+        self.geometry = geometry
+
+    def begin(self, start: Config) -> ArmObservation:
+        return self.geometry.observe(start)
+
+    def move(self, current: Config, target: Config) -> ArmObservation:
+        return self.geometry.observe(target)
+
+
+@pytest.mark.parametrize("env", ["A", "C", "E"])
+@pytest.mark.parametrize("budget", [1, 37, 1000])
+def test_fast_path_gives_the_general_outcome_and_trace(env: str, budget: int) -> None:
+    world = load_world(env)
+    geometry = ArmGeometry(world)
+    rng = np.random.default_rng(budget)
+    for _ in range(60):
+        program = grow(REACHING, 5, rng, root_function=True)
+        fast_trace: list[Config] = []
+        plain_trace: list[Config] = []
+        fast = evaluate(program, GeometrySource(geometry), world.start, budget, fast_trace)
+        plain = evaluate(program, PlainSource(geometry), world.start, budget, plain_trace)
+        assert fast == plain, program.to_text()
+        assert fast_trace == plain_trace, program.to_text()
+        untraced = evaluate(program, GeometrySource(geometry), world.start, budget)
+        assert untraced == plain, program.to_text()
