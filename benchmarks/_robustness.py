@@ -492,9 +492,12 @@ def by_env(records: Iterable[dict[str, Any]], noise: float) -> dict[str, list[di
     return grouped
 
 
-def robustness(records: Sequence[dict[str, Any]], kind: str) -> float:
-    """Percentage of successful test runs of the ``kind`` programs."""
-    runs = [run for r in records for run in r["tests"][kind]]
+def robustness(records: Sequence[dict[str, Any]], kind: str, solved_only: bool = False
+               ) -> float:
+    """Percentage of successful test runs of the ``kind`` programs (with ``solved_only``, of
+    those whose evolution reached fitness 1000; NaN when there are none)."""
+    runs = [run for r in records for run in r["tests"][kind]
+            if not solved_only or r[kind]["stop_reason"] == "solved"]
     return 100.0 * sum(run["success"] for run in runs) / len(runs) if runs else math.nan
 
 

@@ -23,6 +23,7 @@ robots; this benchmark paces them by robot time.)
 
     python benchmarks/fleet.py                    # env B, arms 1 2 4, shared and own, 3 seeds
     python benchmarks/fleet.py --env C --seeds 5 --arms 1 4 --memo-entry step
+    python benchmarks/fleet.py --from runs.jsonl --write-docs              # no runs
 """
 
 from __future__ import annotations
@@ -238,7 +239,10 @@ def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                      "of_one_arm": time_s / base if base else None,
                      "physical_moves": _mean(rs, "physical_moves"),
                      "sync_moves": _mean(rs, "sync_moves"),
-                     "evaluations": _mean(rs, "evaluations"), "recall": _mean(rs, "recall")})
+                     "evaluations": _mean(rs, "evaluations"), "recall": _mean(rs, "recall"),
+                     "moves_per_evaluation": statistics.fmean(
+                         (r["physical_moves"] + r["sync_moves"]) / r["evaluations"]
+                         for r in rs)})
     return rows
 
 
@@ -269,19 +273,23 @@ def markdown(rows: list[dict[str, Any]], records: list[dict[str, Any]]) -> str:
         "the same time, so the fleet runs on a discrete-event robot clock: an arm acts only "
         "while its robot clock is the fleet's earliest, and sees what the others observed "
         "before then. *Robot time to solution* is the fleet's clock when the solving "
-        "evaluation ended, the maximum over the arms of the robot time each had spent "
+        "evaluation ended (for a run that stopped unsolved, when it stopped), the maximum "
+        "over the arms of the robot time each had spent "
         "(compute time left out); *of one arm* divides it by one arm's. Moves are every "
-        "arm's up to the solution; means over the seeds.", "",
+        "arm's up to the solution; means over the seeds. How many evaluations a run needs "
+        "varies a lot from seed to seed (the GP, not the memo); *robot moves / evaluation* "
+        "is free of that.", "",
         "| arms | memo | solved | robot time to solution, h | of one arm | physical moves | "
-        "sync moves | evaluations | recall % |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "sync moves | evaluations | robot moves / evaluation | recall % |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         ratio = "-" if row["of_one_arm"] is None else f"{row['of_one_arm']:.2f}"
         lines.append(f"| {row['arms']} | {row['memo']} | {row['solved']}/{row['runs']} | "
                      f"{row['robot_time_to_solution_s'] / 3600:.2f} | {ratio} | "
                      f"{row['physical_moves']:.0f} | {row['sync_moves']:.0f} | "
-                     f"{row['evaluations']:.0f} | {100 * row['recall']:.2f} |")
+                     f"{row['evaluations']:.0f} | {row['moves_per_evaluation']:.1f} | "
+                     f"{100 * row['recall']:.2f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -21,6 +21,7 @@ docs/results.md beside the paper's numbers (only that section is replaced).
     python benchmarks/table4.py                         # A-E, seeds 1-5, two runs at a time
     python benchmarks/table4.py --seeds 10 --jobs 1 --memo-entry step
     python benchmarks/table4.py --envs C D --seeds 3 --write-docs
+    python benchmarks/table4.py --from line.jsonl step.jsonl --write-docs   # no runs
 """
 
 from __future__ import annotations

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 import time
@@ -54,6 +55,8 @@ def env_rows(records: list[dict[str, Any]], noise: float) -> list[dict[str, Any]
             "table": 5, "env": env, "noise": noise, "arms": len(cases),
             "test_runs": sum(len(c["tests"]["online"]) for c in cases),
             "offline": robustness(cases, "offline"), "online": robustness(cases, "online"),
+            "offline_when_solved": robustness(cases, "offline", solved_only=True),
+            "online_when_solved": robustness(cases, "online", solved_only=True),
             "paper_offline": paper[0], "paper_online": paper[1],
             "offline_solved_in_sim": sum(c["offline"]["stop_reason"] == "solved" for c in cases),
             "online_solved_in_memo": sum(c["online"]["stop_reason"] == "solved" for c in cases),
@@ -66,10 +69,14 @@ def env_rows(records: list[dict[str, Any]], noise: float) -> list[dict[str, Any]
     return rows
 
 
-def averages(rows: list[dict[str, Any]], noise: float) -> dict[str, Any]:
+def averages(rows: list[dict[str, Any]], records: list[dict[str, Any]], noise: float
+             ) -> dict[str, Any]:
     offline = statistics.fmean(r["offline"] for r in rows)
     online = statistics.fmean(r["online"] for r in rows)
+    cases = [c for c in records if c["noise"] == noise]
     return {"table": 5, "summary": True, "noise": noise, "offline": offline, "online": online,
+            "offline_when_solved": robustness(cases, "offline", solved_only=True),
+            "online_when_solved": robustness(cases, "online", solved_only=True),
             "difference": online - offline, "target_points": TARGET_POINTS,
             "target_met": online - offline >= TARGET_POINTS,
             "paper_offline": PAPER_AVERAGE[0], "paper_online": PAPER_AVERAGE[1]}
@@ -86,21 +93,30 @@ def markdown(settings: Settings, rows: list[dict[str, Any]], summary: dict[str, 
         "evaluations.",
         "",
         "| env | off-line | on-line | paper off-line | paper on-line | solved in sim / memo "
-        "| evaluations off-line / on-line | on-line physical moves |",
-        "|---|---|---|---|---|---|---|---|"]
+        "| solved only: off-line / on-line | evaluations off-line / on-line "
+        "| on-line physical moves |",
+        "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['env']} | {r['offline']:.0f} | {r['online']:.0f} | "
                      f"{r['paper_offline']} | {r['paper_online']} | "
                      f"{r['offline_solved_in_sim']}/{r['arms']} / "
                      f"{r['online_solved_in_memo']}/{r['arms']} | "
+                     f"{_pct(r['offline_when_solved'])} / {_pct(r['online_when_solved'])} | "
                      f"{_joined(r['offline_evaluations'])} / "
                      f"{_joined(r['online_evaluations'])} | "
                      f"{_joined(r['online_physical_moves'])} |")
     lines.append(f"| **average** | **{summary['offline']:.0f}** | **{summary['online']:.0f}** | "
-                 f"{PAPER_AVERAGE[0]} | {PAPER_AVERAGE[1]} | | | |")
+                 f"{PAPER_AVERAGE[0]} | {PAPER_AVERAGE[1]} | | "
+                 f"{_pct(summary['offline_when_solved'])} / "
+                 f"{_pct(summary['online_when_solved'])} | | |")
     lines += ["", f"On-line minus off-line: {summary['difference']:+.0f} points (the paper: "
               f"{PAPER_AVERAGE[1] - PAPER_AVERAGE[0]:+d}; the project's target: at least "
-              f"+{TARGET_POINTS:.0f}, {'met' if summary['target_met'] else 'not met'}).",
+              f"+{TARGET_POINTS:.0f}, {'met' if summary['target_met'] else 'not met'}). "
+              "An evolution that stops unsolved (10 generation-equivalents without progress, "
+              "Table 3, or the budget) leaves a program that rarely reaches the target; the "
+              "*solved only* columns count the test runs of the programs whose evolution "
+              "reached fitness 1000 (in the simulator, or on the arm through the memo), pooled "
+              "over the arms (– when none did).",
               "", _how(settings)]
     if checks:
         worst = max(c["max_mark_difference_px"] for c in checks)
@@ -124,15 +140,22 @@ def sweep_markdown(settings: Settings,
              f"1 the NoiseModel magnitudes. {settings.tests} test runs per program and arm, "
              f"{settings.seeds} arm(s) per environment, budgets {settings.offline_evaluations} "
              f"(off-line) and {settings.online_evaluations} (on-line) evaluations.", "",
-             "| noise level | " + " | ".join(envs) + " | average | on-line minus off-line |",
-             "|---|" + "---|" * (len(envs) + 2)]
+             "| noise level | " + " | ".join(envs) + " | average | on-line minus off-line "
+             "| solved only |",
+             "|---|" + "---|" * (len(envs) + 3)]
     for noise in sorted(tables):
         rows, summary = tables[noise]
         cells = [f"{r['offline']:.0f} / {r['online']:.0f}" for r in rows]
         lines.append(f"| {noise:g} | " + " | ".join(cells) + f" | {summary['offline']:.0f} / "
-                     f"{summary['online']:.0f} | {summary['difference']:+.0f} |")
+                     f"{summary['online']:.0f} | {summary['difference']:+.0f} | "
+                     f"{_pct(summary['offline_when_solved'])} / "
+                     f"{_pct(summary['online_when_solved'])} |")
     lines += ["", _produced(command, cases_s)]
     return "\n".join(lines)
+
+
+def _pct(value: float) -> str:
+    return "–" if math.isnan(value) else f"{value:.0f}"
 
 
 def _joined(values: list[Any]) -> str:
@@ -186,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = env_rows(records, noise)
         for row in rows:
             print(json.dumps(row), flush=True)
-        tables[noise] = (rows, averages(rows, noise))
+        tables[noise] = (rows, averages(rows, records, noise))
         print(json.dumps(tables[noise][1]), flush=True)
     wall = time.perf_counter() - started
     cases_s = sum(r["wall_s"] for r in records)

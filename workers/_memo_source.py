@@ -233,8 +233,9 @@ class MemoSource:
         if tally is None:
             return None
         self._tally = None
-        self.client.record_many(self._staged.observations)
+        observations = list(self._staged.observations)
         self._staged.clear()
+        self.client.record_many(observations)
         summary = self._summary(tally)
         delta = Counters(lookups=tally.lookups, hits=tally.hits, misses=tally.misses,
                          physical_moves=tally.physical_moves, virtual_moves=tally.hits,
