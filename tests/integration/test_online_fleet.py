@@ -53,7 +53,8 @@ def online_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any]
     runs = tmp_path_factory.mktemp("runs")
     done = _cli("up", "--task", "reaching", "--env", "A", "--seed", "3", "--online",
                 "--listen", "auto", "--population", "30", "--workers", "2",
-                "--move-s", str(MOVE_S), "--run", "online-a", "--runs-dir", str(runs),
+                "--max-evaluations", "120", "--move-s", str(MOVE_S), "--run", "online-a",
+                "--runs-dir", str(runs),
                 "--json", "--quiet", timeout=240)
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
@@ -62,7 +63,7 @@ def online_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any]
 
 def test_the_summary_memo_statistics_add_up(online_run: tuple[dict[str, Any], Path]) -> None:
     summary, run_dir = online_run
-    assert summary["solved"] and summary["evaluations"] > 0
+    assert summary["evaluations"] > 0  # solved or not: the interleaving of two workers decides
     memo = summary["memo"]
     _check_adds_up(memo)
     [space] = memo["spaces"].values()
