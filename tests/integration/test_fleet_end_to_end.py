@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import time
 from pathlib import Path
 from typing import Any
 
@@ -92,16 +93,28 @@ def test_killed_worker_jobs_are_redone(procs: Processes, client: Any) -> None:
                               "--json")
     doomed = procs.start("doomed", "worker", "--run", "kill-worker", "--id", "doomed",
                          "--batch", "16", "--record", str(procs.tmp / "doomed.jsonl"))
-    wait_for(lambda: (s := run_status(client, "kill-worker")) and s.leased >= 16, 30,
-             "the doomed worker to lease a batch")
+    held = _freeze_holding_leases(procs, doomed, client, "kill-worker")
     procs.kill(doomed)
     records = [procs.tmp / "doomed.jsonl", procs.tmp / "good.jsonl"]
     procs.start("good", "worker", "--run", "kill-worker", "--id", "good", "--batch", "4",
                 "--record", str(records[1]))
     summary = _finish(procs, coordinator, timeout=180)
     assert summary["stop_reason"] == "budget"
-    assert summary["requeued"] >= 16
+    assert summary["requeued"] >= held
     _assert_ledger_matches_records(procs.tmp / "runs" / "kill-worker", records, summary)
+
+
+def _freeze_holding_leases(procs: Processes, worker: Any, client: Any, run: str) -> int:
+    """SIGSTOP the (only) worker at a moment it holds leases; returns how many it holds."""
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        procs.kill(worker, signal.SIGSTOP)
+        status = run_status(client, run)
+        if status is not None and status.leased > 0:
+            return status.leased
+        procs.kill(worker, signal.SIGCONT)
+        time.sleep(0.05)
+    raise AssertionError("the worker never held a lease")
 
 
 def test_coordinator_killed_and_resumed_counts_nothing_twice(procs: Processes,
