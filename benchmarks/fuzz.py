@@ -237,6 +237,75 @@ def _state(service: Any) -> tuple[Any, ...]:
             status.duplicates, status.late)
 
 
+def run_memo_queryables(count: int, seed: int) -> list[dict[str, Any]]:
+    """Fuzz a live memo store's queryables; a refused request must store nothing."""
+    import tempfile
+
+    from memo_store import (
+        Lookup,
+        MemoService,
+        MemoStorage,
+        Observation,
+        Observe,
+        OpenSpace,
+        SpaceSpec,
+        StatsRequest,
+        query_stats,
+        request,
+    )
+    from schemas import free_endpoint, open_session
+
+    rng = random.Random(seed)
+    spec = SpaceSpec(name="arm3.fuzz.ideal.sim", world="fuzz")
+    endpoint = free_endpoint()
+    points = ((160.0, 228.0), (160.0, 158.0), (160.0, 103.0), (160.0, 63.0))
+    valid = {
+        "lookup": Lookup(spec.name, ((30, 30, 30), (1, 2, 3))).encode(),
+        "observe": Observe(spec.name, (Observation("fuzz:1", (30, 30, 30), points, False, True,
+                                                   50.0, "fuzz", False, 1.0),)).encode(),
+        "open": OpenSpace(spec).encode(),
+    }
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, open_session("router", listen=[endpoint]), \
+            open_session("client", connect=[endpoint]) as server, \
+            open_session("client", connect=[endpoint]) as client:
+        service = MemoService(server, MemoStorage(Path(tmp) / "memo.sqlite")).start()
+        try:
+            request(client, f"evofleet/memo/{spec.name}/open", valid["open"], 5.0)
+
+            def stored() -> tuple[Any, ...]:
+                totals = query_stats(client)["totals"]
+                return (totals["entries"], totals["observations"], totals["lookups"])
+
+            for verb, sample in valid.items():
+                rows.append(_fuzz_memo_verb(client, f"evofleet/memo/{spec.name}/{verb}",
+                                            mutants(rng, sample), count, stored))
+            rows.append(_fuzz_memo_verb(client, "evofleet/memo/stats",
+                                        mutants(rng, StatsRequest("").encode()), count, stored))
+        finally:
+            service.close()
+    return rows
+
+
+def _fuzz_memo_verb(client: Any, key: str, cases: Iterator[bytes], count: int,
+                    stored: Callable[[], tuple[Any, ...]]) -> dict[str, Any]:
+    errors = oks = silent = changed_on_error = 0
+    for _, payload in zip(range(count), cases, strict=False):
+        before = stored()
+        replies = list(client.get(key, payload=payload, timeout=5.0))
+        silent += not replies
+        for reply in replies:
+            if reply.ok is not None:
+                oks += 1
+                continue
+            errors += 1
+            ErrorReply.decode(reply.err.payload.to_bytes())  # a reason, in the error format
+            changed_on_error += stored() != before
+    return {"target": f"queryable {key}", "kind": "zenoh", "cases": count,
+            "error_replies": errors, "ok_replies": oks, "no_reply": silent,
+            "state_changed_on_error": changed_on_error}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--cases", type=int, default=10_000, help="cases per decoder")
@@ -247,6 +316,7 @@ def main() -> int:
     rows = run_decoders(args.cases, args.seed)
     if args.zenoh_cases:
         rows += run_queryables(args.zenoh_cases, args.seed)
+        rows += run_memo_queryables(args.zenoh_cases, args.seed)
     for row in rows:
         print(json.dumps(row))
     return 0 if all(r.get("crashed", 0) == 0 for r in rows) else 1
