@@ -114,6 +114,7 @@ class ProcessFleet:
         """SIGSTOP ``worker`` (the only one running) at a moment it holds leases."""
         for _ in range(attempts):
             self.signal(worker, signal.SIGSTOP)
+            time.sleep(0.3)  # a result batch sent just before the stop is settled by now
             status = self.status()
             if status is not None and status.leased > 0:
                 return

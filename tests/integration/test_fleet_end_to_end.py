@@ -109,6 +109,7 @@ def _freeze_holding_leases(procs: Processes, worker: Any, client: Any, run: str)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         procs.kill(worker, signal.SIGSTOP)
+        time.sleep(0.3)  # a result batch sent just before the stop is settled by now
         status = run_status(client, run)
         if status is not None and status.leased > 0:
             return status.leased
