@@ -19,7 +19,7 @@ from typing import Any
 
 from schemas import Status, free_endpoint, open_session
 
-__all__ = ["UNREACHABLE_WORLD", "ProcessFleet"]
+__all__ = ["UNREACHABLE_WORLD", "ProcessFleet", "wait_for_port"]
 
 UNREACHABLE_WORLD = """\
 format 1

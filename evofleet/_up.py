@@ -16,6 +16,7 @@ from typing import Any
 
 from ._cmd_fleet import add_experiment_options, run_config_from
 from ._common import install_stop_handlers
+from ._processfleet import wait_for_port
 
 __all__ = ["register_up"]
 
@@ -100,21 +101,6 @@ class _Fleet:
                     process.join(timeout)
 
 
-def _wait_for_router(endpoint: str, timeout: float = 10.0) -> None:
-    import socket
-
-    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection((host, int(port)), timeout=0.5):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise TimeoutError(f"the router did not start listening on {endpoint} within {timeout} s; "
-                       "see its log")
-
-
 def _port_free(endpoint: str) -> bool:
     import socket
 
@@ -160,7 +146,7 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
     (run_dir / "run_options.json").write_text(json.dumps({"workers": args.workers,
                                                           "endpoint": endpoint}) + "\n")
     fleet.start("router", ["router", "--listen", endpoint])
-    _wait_for_router(endpoint)
+    wait_for_port(endpoint)
     memo_argv: list[str] = []
     if args.online:
         fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")])

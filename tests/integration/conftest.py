@@ -15,18 +15,10 @@ from typing import Any
 
 import pytest
 
+from evofleet._processfleet import UNREACHABLE_WORLD
 from schemas import Status, free_endpoint, open_session
 
-HARD_WORLD = """\
-format 1
-image 320 240
-base 160 228
-target 40 40 5
-start 30 30 30
-steps {steps}
-obstacle 60 60 100 100
-"""
-"""A world whose target (40, 40) lies beyond the arm's reach: runs end by budget only."""
+HARD_WORLD = UNREACHABLE_WORLD
 
 
 @pytest.fixture
