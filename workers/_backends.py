@@ -11,7 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from memo_store import MemoClient, NoPathError
-from robot_agents import ArmGeometry, ArmRobot, RobotIOError, VisionError, World, parse_world
+from robot_agents import (
+    ArmGeometry,
+    ArmRobot,
+    RobotIOError,
+    RobotStateError,
+    VisionError,
+    World,
+    parse_world,
+)
 from schemas import Job, JobBatch, Keys, Program, Result
 
 from ._clock import RobotClock
@@ -156,13 +164,13 @@ class MemoBackend(Backend):
 
     def _unreachable(self, bound: _Bound, job: Job, exc: NoPathError) -> EvaluationFailed:
         """The memo knew no free way to where the program virtually was: discard the
-        evaluation, send the robot to the world's start (from where the program's own path
-        leads on) and give the job back; the robot itself is fine."""
+        evaluation, take the robot back the way it came to the world's start (from where the
+        program's own path leads on) and give the job back; the robot itself is fine."""
         bound.source.abort_evaluation()
         robot = bound.robot.describe().robot_id
         try:
-            bound.robot.reset()
-        except (RobotIOError, VisionError) as failure:
+            bound.source.retreat()
+        except (RobotIOError, VisionError, RobotStateError) as failure:
             return self._failed(bound, job, failure)
         log.warning("robot %s: job %s handed back, no known-free path: %s", robot, job.job_id,
                     exc)

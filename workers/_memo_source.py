@@ -157,6 +157,39 @@ class _Staged:
         self._seen.clear()
 
 
+class _Trail:
+    """Where the robot has stood since it was last sent to its start: a simple path (a loop
+    is cut out when the robot comes back to a configuration), each step a move the robot made
+    without collision, so the path run backwards is a way home that needs no map."""
+
+    def __init__(self) -> None:
+        self.path: list[Config] = []
+        self._index: dict[Config, int] = {}
+
+    def restart(self, config: Config) -> None:
+        self.path = [config]
+        self._index = {config: 0}
+
+    def arrive(self, config: Config) -> None:
+        if not self.path:
+            return  # where the robot came from is unknown: no way back through it
+        seen = self._index.get(config)
+        if seen is None:
+            self._index[config] = len(self.path)
+            self.path.append(config)
+            return
+        for dropped in self.path[seen + 1:]:
+            del self._index[dropped]
+        del self.path[seen + 1:]
+
+    def __contains__(self, config: Config) -> bool:
+        return config in self._index
+
+    def way_back(self) -> list[Config]:
+        """Waypoints from the robot's configuration (excluded) back to the start (included)."""
+        return self.path[-2::-1]
+
+
 class MemoSource:
     """A motion source that asks the memo first and moves ``robot`` only on a miss.
 
@@ -203,6 +236,11 @@ class MemoSource:
         """Evaluations discarded by :meth:`abort_evaluation`."""
         self.discarded_observations = 0
         """Observations of discarded evaluations, never handed to the memo."""
+        self.retreats = 0
+        """Times :meth:`retreat` took the robot back to its start."""
+        self.retreat_moves = 0
+        """Robot moves made by :meth:`retreat`."""
+        self._trail = _Trail()
 
     # the MotionSource protocol ------------------------------------------------------------
 
@@ -317,7 +355,7 @@ class MemoSource:
     def _reach_start(self, start: Config) -> ArmObservation:
         here = self._position()
         if here is None:
-            obs = self.robot.reset()
+            obs = self._reset_robot()
             if obs.config == start:
                 return obs
             self._sync(obs)
@@ -330,7 +368,7 @@ class MemoSource:
         """Move the robot into the unknown ``goal`` and observe it: sync moves to where the
         :attr:`entry` move into ``goal`` can start, then that move."""
         self._sync_to(goal, enter=True)
-        return self.robot.move_to(goal)
+        return self._drive(goal)
 
     # moving the robot -----------------------------------------------------------------------
 
@@ -364,7 +402,7 @@ class MemoSource:
         for _ in range(self.max_replans + 3):
             here = self._position()
             if here is None:
-                self._sync(self.robot.reset())
+                self._sync(self._reset_robot())
                 continue
             if here == goal:
                 return
@@ -379,7 +417,7 @@ class MemoSource:
                 continue
             for w in path[:-1] if enter else path:
                 waypoint = (w[0], w[1], w[2])
-                obs = self._sync(self.robot.move_to(waypoint))
+                obs = self._sync(self._drive(waypoint))
                 if obs.hit or self._position() != waypoint:
                     break  # the robot did not get there: plan again from where it is
             else:
@@ -387,6 +425,49 @@ class MemoSource:
         raise NoPathError(f"robot {self.info.robot_id} could not reach {list(goal)} from "
                           f"{self._position()}: the robot did not arrive where planned "
                           f"{self.max_replans + 1} times")
+
+    def _drive(self, config: Config) -> ArmObservation:
+        """Move the robot to ``config`` and keep the trail of where it stood."""
+        obs = self.robot.move_to(config)
+        here = self._position()
+        if here is not None:
+            self._trail.arrive(here)
+        return obs
+
+    def _reset_robot(self) -> ArmObservation:
+        obs = self.robot.reset()
+        self._trail.restart(_config(obs.config))
+        return obs
+
+    def retreat(self) -> None:
+        """Take the robot back to where it was last reset (the world's start) without any map:
+        the way it came, with its loops cut out, run backwards. Used when no known-free path
+        leads on: a straight move home could pass through an obstacle. Call it only between
+        evaluations; raises :class:`RobotStateError` when the robot does not arrive where it
+        came from (it is then left where it stopped)."""
+        if not self._trail.path:
+            # never reset by this source: the operator placed it; the start is all we know
+            self._reset_robot()
+            self.retreats += 1
+            return
+        here = self._position()
+        if here is None or here not in self._trail:
+            raise RobotStateError(
+                f"robot {self.info.robot_id} is at {here}, off the way it was moved since its "
+                "last reset (moved by hand?): no safe way home is known; move it clear and "
+                "reset it")
+        self._trail.arrive(here)  # cuts off anything after ``here``
+        way = self._trail.way_back()
+        for waypoint in way:
+            obs = self._drive(waypoint)
+            self.retreat_moves += 1
+            self.clock.sync_move()
+            if obs.hit or self._position() != waypoint:
+                raise RobotStateError(
+                    f"robot {self.info.robot_id} did not get back to {list(waypoint)} on its "
+                    f"way home (at {self._position()}): stopped there; move it clear and reset "
+                    "it")
+        self.retreats += 1
 
     def _refresh(self) -> None:
         try:

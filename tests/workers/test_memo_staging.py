@@ -7,9 +7,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
-from memo_store import MemoClient, MemoService, MemoStorage, query_stats
+from memo_store import MemoClient, MemoService, MemoStorage, Roadmap, query_stats
 from robot_agents import ArmObservation, Config, RobotInfo, RobotIOError, SimArm, parse_world
 from schemas import Job, JobBatch, Program, free_endpoint, open_session
 from workers import EvaluationFailed, MemoBackend, MemoSource, RobotClock, memo_space_for
@@ -131,18 +132,40 @@ def test_robots_given_one_space_name_share_it(session: Any, tmp_path: Path) -> N
     assert stats_of(session, "lab-arms")["physical"] is True
 
 
-def test_no_known_free_path_hands_the_job_back_and_homes_the_robot(session: Any) -> None:
+def test_no_known_free_path_hands_the_job_back_and_retreats_the_way_it_came(
+        session: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     robot = Arm("arm-1")
     backend = MemoBackend(session, lambda world: robot)
     jobs = batch(WALK, WALK_BACK)
     backend.evaluate(jobs, jobs.jobs[0])
+    walked = robot.config
     committed = stats_of(session, backend.space)
-    robot.move_to((20, 30, 30))  # moved by hand where the memo knows nothing around
+    (source,) = backend.sources()
+    nothing_free = Roadmap(np.zeros((60, 60, 60), dtype=bool))
+    monkeypatch.setattr(source, "_map", lambda: nothing_free)  # the memo knows no way on
     with pytest.raises(EvaluationFailed, match=r"could not follow job r\.1") as failure:
         backend.evaluate(jobs, jobs.jobs[1])
     assert not failure.value.fatal  # the robot is fine: the worker goes on
-    assert robot.config == robot.world.start
+    assert walked != robot.world.start and robot.config == robot.world.start
+    steps_away = sum(abs(w - s) for w, s in zip(walked, robot.world.start, strict=True))
+    assert source.retreat_moves == steps_away  # step by step back, as it came
     assert stats_of(session, backend.space)["lookups"] == committed["lookups"]
+    monkeypatch.undo()
     again = backend.evaluate(jobs, jobs.jobs[1])  # from the start the program's path leads on
     assert again.moves > 0
+    backend.close()
+
+
+def test_a_robot_moved_off_its_way_is_stopped_not_sent_home(session: Any) -> None:
+    """Where the robot stands is not on any way it was moved: a straight move home could pass
+    through an obstacle, so it stays, stopped, and the worker gives the robot up."""
+    robot = Arm("arm-1")
+    backend = MemoBackend(session, lambda world: robot)
+    jobs = batch(WALK, WALK_BACK)
+    backend.evaluate(jobs, jobs.jobs[0])
+    robot.move_to((20, 30, 30))  # moved by hand where the memo knows nothing around
+    with pytest.raises(EvaluationFailed, match="off the way it was moved") as failure:
+        backend.evaluate(jobs, jobs.jobs[1])
+    assert failure.value.fatal and robot.stops >= 1
+    assert robot.config == (20, 30, 30)
     backend.close()

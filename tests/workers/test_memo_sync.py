@@ -11,7 +11,7 @@ import pytest
 
 from coordinator import grow
 from memo_store import MemoClient, MemoService, MemoStorage, query_stats, segment_cells
-from robot_agents import ArmObservation, Config, SimArm, parse_world
+from robot_agents import ArmObservation, Config, RobotStateError, SimArm, parse_world
 from schemas import REACHING, free_endpoint, open_session
 from workers import MEMO_ENTRIES, MemoSource, RobotClock, evaluate, memo_space_for
 
@@ -135,3 +135,51 @@ def test_an_unknown_entry_is_refused(session: Any) -> None:
     with MemoClient(session, memo_space_for(robot)) as client, \
             pytest.raises(ValueError, match="step, line"):
         MemoSource(robot, client, entry="jump")
+
+
+def test_a_retreat_goes_home_the_way_the_robot_came(session: Any) -> None:
+    """With no known-free path on, the robot goes back along its own moves (every segment
+    checked against the truth by WatchedArm), loops cut out, and ends at the start."""
+    robot = WatchedArm()
+    with MemoClient(session, memo_space_for(robot)) as client:
+        robot.client = client
+        source = MemoSource(robot, client, RobotClock())
+        for program in _programs(30, seed=5):
+            evaluate(program, source, robot.world.start, 60)
+        source.abort_evaluation()
+        away = robot.config
+        visited = {c for move in robot.moves for c in move}
+        before = len(robot.moves)
+        source.retreat()
+    assert away != robot.world.start  # the programs left the robot elsewhere
+    assert robot.config == robot.world.start
+    assert source.retreats == 1
+    assert source.retreat_moves == len(robot.moves) - before <= len(visited)
+    assert not any(robot.geometry.observe(c).hit for _, c in robot.moves[before:])
+
+
+def test_a_retreat_that_does_not_arrive_stops_with_a_clear_error(session: Any) -> None:
+    class Stuck(WatchedArm):
+        """Arrives nowhere once it is told to stop moving."""
+
+        frozen = False
+
+        def move_to(self, config: Config) -> ArmObservation:
+            if self.frozen:
+                return self.sense()
+            return super().move_to(config)
+
+    robot = Stuck()
+    start = robot.world.start
+    a = (start[0] + 1, start[1], start[2])
+    b = (a[0] + 1, a[1], a[2])
+    with MemoClient(session, memo_space_for(robot)) as client:
+        source = MemoSource(robot, client)
+        source.begin(start)
+        source.move(start, a)
+        source.move(a, b)
+        source.abort_evaluation()
+        robot.frozen = True
+        with pytest.raises(RobotStateError, match="did not get back to"):
+            source.retreat()
+    assert robot.config == b and source.retreats == 0
