@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     for user, path in configs.items():
         print(f"{user:<14} {path}")
     for name in sorted(set(args.agent) - set(TEMPLATE_AGENTS)):
-        print(f"gen_certs: agent {name}: add its rule, subject and policy to "
+        print(f"gen_certs: agent {name}: add its rules, subject and policy to "
               f"{configs['router']} (copy those of arm1; see deploy/README.md)",
               file=sys.stderr)
     return 0

@@ -1,26 +1,34 @@
-"""``evofleet memo serve`` (the memo store) and ``evofleet memo stats`` (its statistics)."""
+"""``evofleet memo serve`` (the memo store), ``evofleet memo stats`` (its statistics) and
+``evofleet memo register|unregister|robots`` (which robots may write to which space, edited
+on the store's database, also while the store runs)."""
 
 from __future__ import annotations
 
 import argparse
+import getpass
 import json
 import logging
 import signal
+import socket
 import sys
 import threading
+import time
+from dataclasses import asdict
 from typing import Any
 
 from memo_store import (
     MemoError,
     MemoService,
     MemoStorage,
+    Registration,
     format_stats,
     query_stats,
 )
 from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
 from schemas import open_session as _open_session
 
-__all__ = ["main", "register", "serve", "stats"]
+__all__ = ["main", "register", "register_robots", "robots", "serve", "stats",
+           "unregister_robots"]
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
@@ -38,10 +46,13 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: Any) -> None:
-    """Add the ``memo`` command (``serve``, ``stats``) to the ``evofleet`` parser."""
+    """Add the ``memo`` command (``serve``, ``stats``, ``register``, ``unregister``,
+    ``robots``) to the ``evofleet`` parser."""
     memo = subparsers.add_parser("memo", help="the shared memo of robot motions",
-                                 description="Run the memo store or read its statistics.")
-    commands = memo.add_subparsers(dest="memo_command", metavar="{serve,stats}")
+                                 description="Run the memo store, read its statistics, or "
+                                             "say which robots may write to which space.")
+    commands = memo.add_subparsers(dest="memo_command",
+                                   metavar="{serve,stats,register,unregister,robots}")
     commands.required = True
     server = commands.add_parser(
         "serve", help="run the memo store until SIGINT or SIGTERM",
@@ -49,6 +60,9 @@ def register(subparsers: Any) -> None:
                     "commits) over zenoh.")
     server.add_argument("--db", required=True, metavar="PATH",
                         help="the database file (created when missing)")
+    server.add_argument("--require-registration", action="store_true",
+                        help="refuse the observations of every robot not registered for their "
+                             "space (`evofleet memo register`); default: any robot may write")
     _add_common(server)
     server.set_defaults(func=serve)
     reader = commands.add_parser(
@@ -61,7 +75,42 @@ def register(subparsers: Any) -> None:
                         help="seconds to wait for the store (default 5)")
     _add_common(reader)
     reader.set_defaults(func=stats)
+    _registry_parsers(commands)
 
+
+def _registry_parsers(commands: Any) -> None:
+    where = "the store's database file (the store may be running; it sees the change at once)"
+    adder = commands.add_parser(
+        "register", help="let robots write observations to a space",
+        description="Register robots for a space in the store's database, with who did it and "
+                    "when. A store run with --require-registration takes observations only "
+                    "from registered robots.")
+    remover = commands.add_parser(
+        "unregister", help="stop taking a robot's observations for a space",
+        description="Withdraw robots' registrations; what they observed stays in the memo.")
+    for parser, func in ((adder, register_robots), (remover, unregister_robots)):
+        parser.add_argument("--db", required=True, metavar="PATH", help=where)
+        parser.add_argument("--space", required=True, help="the memo space name")
+        parser.add_argument("--robot", required=True, action="append", metavar="ID",
+                            help="robot id, as its observations name it (repeatable)")
+        parser.set_defaults(func=func)
+    adder.add_argument("--by", metavar="WHO",
+                       help="who registers them, kept with the registration (default "
+                            "user@host)")
+    lister = commands.add_parser("robots", help="list the registered robots",
+                                 description="Every registration: space, robot, who, when.")
+    lister.add_argument("--db", required=True, metavar="PATH", help=where)
+    lister.add_argument("--space", default="", help="only this space")
+    lister.add_argument("--json", action="store_true", help="one JSON object per line")
+    lister.set_defaults(func=robots)
+
+
+def _operator() -> str:
+    try:
+        user = getpass.getuser()
+    except (KeyError, OSError):  # no user name for this uid (e.g. in a container)
+        user = "unknown"
+    return f"{user}@{socket.gethostname().split('.')[0]}"
 
 def _logging(args: argparse.Namespace) -> None:
     handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
@@ -94,9 +143,13 @@ def serve(args: argparse.Namespace) -> int:
         storage = MemoStorage(args.db)
     except MemoError as exc:
         return _fail(str(exc))
+    policy = "registered robots only" if args.require_registration else "any robot"
     try:
-        with _session(args) as session, MemoService(session, storage, Keys(args.prefix)):
-            print(f"memo store ready: {args.prefix}/memo/** from {args.db}", flush=True)
+        with _session(args) as session, MemoService(
+                session, storage, Keys(args.prefix),
+                require_registration=args.require_registration):
+            print(f"memo store ready: {args.prefix}/memo/** from {args.db} ({policy})",
+                  flush=True)
             while not stop.wait(0.5):
                 pass
         logging.getLogger("memo_store").info("memo store stopped")
@@ -123,8 +176,77 @@ def stats(args: argparse.Namespace) -> int:
     return 0
 
 
+def register_robots(args: argparse.Namespace) -> int:
+    """Register each ``--robot`` for ``--space``; 1 on a bad name or database."""
+    try:
+        storage = MemoStorage(args.db)
+    except MemoError as exc:
+        return _fail(str(exc))
+    try:
+        if is_name(args.space) and args.space not in {s.name for s in storage.spaces()}:
+            print(f"evofleet memo: note: no client has declared space {args.space!r} in "
+                  f"{args.db} yet; check the name (`evofleet memo stats` lists the spaces)",
+                  file=sys.stderr)
+        for robot in args.robot:
+            done, new = storage.registry.register(args.space, robot, args.by or _operator())
+            print(f"{'registered' if new else 'already registered'}: robot {robot} for space "
+                  f"{args.space} (by {done.by}, {_when(done)})")
+    except MemoError as exc:
+        return _fail(str(exc))
+    finally:
+        storage.close()
+    return 0
+
+
+def unregister_robots(args: argparse.Namespace) -> int:
+    """Withdraw each ``--robot``'s registration for ``--space``; 1 if one had none."""
+    try:
+        storage = MemoStorage(args.db)
+    except MemoError as exc:
+        return _fail(str(exc))
+    missing = []
+    try:
+        for robot in args.robot:
+            if storage.registry.unregister(args.space, robot):
+                print(f"unregistered: robot {robot} for space {args.space}")
+            else:
+                missing.append(robot)
+    except MemoError as exc:
+        return _fail(str(exc))
+    finally:
+        storage.close()
+    if missing:
+        return _fail(f"not registered for space {args.space}: {', '.join(missing)}")
+    return 0
+
+
+def robots(args: argparse.Namespace) -> int:
+    """Print the registrations (text or ``--json`` lines)."""
+    try:
+        storage = MemoStorage(args.db)
+    except MemoError as exc:
+        return _fail(str(exc))
+    try:
+        found = storage.registry.robots(args.space)
+    finally:
+        storage.close()
+    for done in found:
+        if args.json:
+            print(json.dumps(asdict(done), sort_keys=True))
+        else:
+            print(f"{done.space}  {done.robot}  by {done.by}  {_when(done)}")
+    if not found and not args.json:
+        print("no robot is registered" + (f" for space {args.space}" if args.space else ""),
+              file=sys.stderr)
+    return 0
+
+
+def _when(done: Registration) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S %Z", time.localtime(done.time))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m evofleet._cmd_memo {serve,stats} ...``."""
+    """``python -m evofleet._cmd_memo {serve,stats,register,unregister,robots} ...``."""
     parser = argparse.ArgumentParser(prog="evofleet")
     register(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["memo", *(sys.argv[1:] if argv is None else argv)])

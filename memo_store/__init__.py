@@ -1,12 +1,14 @@
 """The shared memo of robot motions: the store service, its storage, the client, stats, roadmap."""
 
 from ._client import MAX_GRID, MemoClient
+from ._columns import EntryColumns, FlatLookup, max_batch
 from ._counters import Counters
 from ._errors import (
     JournalError,
     MemoError,
     MemoRequestError,
     NoPathError,
+    RegistryError,
     StorageError,
     StoreUnavailableError,
 )
@@ -15,6 +17,7 @@ from ._messages import (
     MAX_KEYS,
     MAX_OBSERVATIONS,
     MAX_SCAN,
+    MEMO_VERSION,
     Entries,
     Entry,
     Lookup,
@@ -31,8 +34,9 @@ from ._messages import (
     StatsRequest,
 )
 from ._query import request
+from ._registry import Registration, RobotRegistry
 from ._roadmap import Roadmap, segment_cells
-from ._service import SPACE_VERBS, MemoService
+from ._service import ROBOT_VERBS, SPACE_VERBS, MemoService
 from ._space import SpaceSpec, space_name
 from ._stats import format_stats, query_stats, stats_body, wait_for_store
 from ._storage import SCHEMA_VERSION, MemoStorage, SpaceTotals
@@ -42,11 +46,15 @@ __all__ = [
     "MAX_KEYS",
     "MAX_OBSERVATIONS",
     "MAX_SCAN",
+    "MEMO_VERSION",
+    "ROBOT_VERBS",
     "SCHEMA_VERSION",
     "SPACE_VERBS",
     "Counters",
     "Entries",
     "Entry",
+    "EntryColumns",
+    "FlatLookup",
     "Journal",
     "JournalError",
     "Lookup",
@@ -61,9 +69,12 @@ __all__ = [
     "Observe",
     "ObserveAck",
     "OpenSpace",
+    "Registration",
+    "RegistryError",
     "Report",
     "ReportAck",
     "Roadmap",
+    "RobotRegistry",
     "Scan",
     "SpaceInfo",
     "SpaceSpec",
@@ -73,6 +84,7 @@ __all__ = [
     "StorageError",
     "StoreUnavailableError",
     "format_stats",
+    "max_batch",
     "query_stats",
     "request",
     "segment_cells",

@@ -4,11 +4,15 @@ One client serves one worker in one space (it is not thread-safe). It
 
 * keeps every entry it has seen in a local cache, filled at start by scanning the space, kept
   current by the space's new-observation events, and read through to the store on a local miss
-  (the wanted key and its uncached grid neighbours in one batch);
+  (the wanted key and its uncached grid neighbours in one batch); scans and look-ups use the
+  columnar replies of memo protocol 1.1 (entry maps with a 1.0 store), whose rows stay in
+  their arrays until a key is first read;
 * records the robot's observations: each goes to the journal (fsynced), into the cache, and to
   the store as an acknowledged query; unacknowledged ones are sent again later (after a store
   restart, or by a client opened on the same journal after a worker restart), and the store
-  keeps each observation id once;
+  keeps each observation id once; each robot's observations go to its own key
+  (``<p>/memo/<space>/observe/<robot>``), and those of a robot the store does not take yet
+  (not registered for the space) stay pending too;
 * accumulates counters and reports them as sealed, journaled, numbered increments, so that the
   store counts each exactly once (counts made while a sealed report still waits for its
   acknowledgement are merged into the next report; they are not journaled before that).
@@ -34,10 +38,12 @@ import zenoh
 
 from schemas import Keys, SchemaError, TransportError
 
+from ._columns import EntryColumns, FlatLookup, decode_entries_reply, max_batch
 from ._counters import Counters
 from ._errors import MemoError, MemoRequestError, StoreUnavailableError
 from ._journal import Journal
 from ._messages import (
+    MAX_KEYS,
     MAX_OBSERVATIONS,
     Entries,
     Entry,
@@ -89,7 +95,10 @@ class MemoClient:
         """Entries taken from new-observation events."""
         self.store_lookups = 0
         """Look-up queries sent to the store (local misses)."""
-        self._cache: dict[int, Entry] = {}
+        self._cache: dict[int, Entry | tuple[EntryColumns, int]] = {}
+        self._columnar = True
+        """Look up with memo protocol 1.1 (False once a 1.0 store refused it)."""
+        self._radix = spec.positions ** np.arange(spec.dof - 1, -1, -1, dtype=np.int64)
         self._free = np.zeros(spec.capacity, dtype=bool) if spec.capacity <= MAX_GRID else None
         self._pending: dict[str, Observation] = {}
         self._reports: dict[int, Counters] = {}
@@ -153,8 +162,9 @@ class MemoClient:
             self.refresh()
         return info
 
-    def _request(self, verb: str, payload: bytes) -> bytes:
-        key = self.keys.memo(self.spec.name, verb)
+    def _request(self, verb: str, payload: bytes, robot: str | None = None) -> bytes:
+        key = (self.keys.memo_observe(self.spec.name, robot) if robot is not None
+               else self.keys.memo(self.spec.name, verb))
         try:
             return request(self.session, key, payload, self.timeout_s)
         except MemoRequestError as exc:
@@ -165,30 +175,68 @@ class MemoClient:
         self._open()
         return request(self.session, key, payload, self.timeout_s)
 
+    def _observe(self, robot: str, batch: list[Observation]) -> ObserveAck:
+        """Send one robot's observations on its own observe key (the one the ACL grants it)."""
+        message = Observe(self.spec.name, tuple(batch))
+        return ObserveAck.decode(self._request("observe", message.encode(), robot))
+
     def refresh(self) -> int:
         """Read every entry of the space from the store into the cache; returns how many."""
         after, count = -1, 0
         while True:
-            reply = Entries.decode(self._request("scan", Scan(self.spec.name, after).encode()),
-                                   self.spec)
-            for entry in reply.entries:
-                if entry is not None:
-                    self._remember(entry)
-                    count += 1
+            scan = Scan(self.spec.name, after, columnar=True)
+            reply = decode_entries_reply(self._request("scan", scan.encode()), self.spec)
+            if isinstance(reply, EntryColumns):
+                reply.check_page(after)
+                self._remember_columns(reply)
+                count += len(reply)
+            else:  # a store of memo protocol 1.0
+                for entry in reply.entries:
+                    if entry is not None:
+                        self._remember(entry)
+                        count += 1
             if reply.next < 0:
                 return count
             after = reply.next
 
     # the cache ----------------------------------------------------------------------------
+    # Each value is an Entry, or (columns, row) for an entry received in a columnar reply and
+    # not asked for since: it becomes an Entry when first read, so a batch costs one dict
+    # update and no object per entry.
 
     def _remember(self, entry: Entry, provisional: bool = False) -> None:
         index = self.spec.index(entry.key)
-        known = self._cache.get(index)
-        if known is not None and (provisional or known.count > entry.count):
+        if index in self._cache and (provisional or self._count_at(index) > entry.count):
             return
         self._cache[index] = entry
         if self._free is not None:
             self._free[index] = not entry.hit
+
+    def _remember_columns(self, columns: EntryColumns) -> None:
+        cache = self._cache
+        flat = columns.flat.tolist()
+        rows: Sequence[int] = range(len(flat))
+        if any(index in cache for index in flat):
+            counts = columns.count.tolist()
+            rows = [row for row, index in enumerate(flat)
+                    if index not in cache or self._count_at(index) <= counts[row]]
+        cache.update((flat[row], (columns, row)) for row in rows)
+        if self._free is not None and len(rows):
+            taken = np.asarray(rows, np.int64)
+            self._free[columns.flat[taken]] = 2 * columns.hits[taken] < columns.count[taken]
+
+    def _count_at(self, index: int) -> int:
+        value = self._cache[index]
+        if isinstance(value, Entry):
+            return value.count
+        return int(value[0].count[value[1]])
+
+    def _entry_at(self, index: int) -> Entry | None:
+        value = self._cache.get(index)
+        if value is None or isinstance(value, Entry):
+            return value
+        entry = self._cache[index] = value[0].entry(value[1], self.spec)
+        return entry
 
     def _drain_events(self) -> None:
         while True:
@@ -209,7 +257,7 @@ class MemoClient:
     def peek(self, key: Sequence[int]) -> Entry | None:
         """The cached entry of ``key`` (after applying the events received), no store query."""
         self._drain_events()
-        return self._cache.get(self.spec.index(key))
+        return self._entry_at(self.spec.index(key))
 
     def get(self, key: Sequence[int]) -> Entry | None:
         """The entry of ``key``: from the cache, else read through to the store (None: unknown
@@ -221,7 +269,7 @@ class MemoClient:
         if self.prefetch:
             wanted += [k for k in self._around(key) if self.spec.index(k) not in self._cache]
         try:
-            found = self.lookup(wanted)
+            self.fetch(wanted)
         except StoreUnavailableError:
             self._retry_at = time.monotonic() + self.retry_s
             return None
@@ -230,21 +278,76 @@ class MemoClient:
                 raise
             log.warning("memo look-up failed, counting a miss: %s", exc.reason)
             return None
-        return found[0]
+        return self._entry_at(self.spec.index(key))
 
-    def lookup(self, keys: Sequence[Sequence[int]]) -> list[Entry | None]:
-        """Ask the store for ``keys`` in one batch and cache what it knows."""
+    def lookup(self, keys: Sequence[Sequence[int]] | np.ndarray) -> list[Entry | None]:
+        """Ask the store for ``keys`` (in as few batches as the space allows), cache what it
+        knows, and return its entries in the order asked (None where it knows none)."""
+        out: list[Entry | None] = []
+        for reply in self._read_through(keys):
+            out += reply.entries(self.spec) if isinstance(reply, EntryColumns) else reply
+        return out
+
+    def fetch(self, keys: Sequence[Sequence[int]] | np.ndarray) -> np.ndarray:
+        """:meth:`lookup` without building entries: returns, per key, whether the store knew
+        it (its entry is then in the cache, for :meth:`peek`). ``keys`` may be an integer
+        array of shape ``(n, dof)``."""
+        found = [_found(reply) for reply in self._read_through(keys)]
+        return np.concatenate(found) if found else np.zeros(0, bool)
+
+    def _read_through(self, keys: Sequence[Sequence[int]] | np.ndarray
+                      ) -> list[EntryColumns | list[Entry | None]]:
         if time.monotonic() < self._retry_at:
             raise StoreUnavailableError("the memo store did not answer recently; retrying "
                                         f"after {self.retry_s:g} s")
         if not self._opened:
             self._open()
+        flat = self._flat(keys)
+        step = max_batch(self.spec) if self._columnar else MAX_KEYS
+        return [self._lookup_batch(flat[start:start + step])
+                for start in range(0, len(flat), step)]
+
+    def _flat(self, keys: Sequence[Sequence[int]] | np.ndarray) -> np.ndarray:
+        """Flat indices of ``keys``; a key off the grid is refused here, as the store would."""
+        grid = np.asarray(keys, np.int64).reshape(-1, self.spec.dof) if len(keys) else (
+            np.zeros((0, self.spec.dof), np.int64))
+        if grid.size and (grid.min() < 0 or grid.max() >= self.spec.positions):
+            bad = grid[np.any((grid < 0) | (grid >= self.spec.positions), axis=1)][0]
+            raise MemoError(f"key {bad.tolist()} is off the grid of space {self.spec.name!r}: "
+                            f"each value must be in 0..{self.spec.positions - 1}")
+        return grid @ self._radix
+
+    def _lookup_batch(self, flat: np.ndarray) -> EntryColumns | list[Entry | None]:
+        """One look-up query; caches what the store knows."""
         self.store_lookups += 1
-        message = Lookup(self.spec.name, tuple(tuple(k) for k in keys))
-        reply = Entries.decode(self._request("lookup", message.encode()), self.spec)
-        for entry in reply.entries:
+        if self._columnar:
+            try:
+                payload = self._request("lookup", FlatLookup(self.spec.name, flat).encode())
+            except MemoRequestError as exc:
+                if exc.code != "bad_request":
+                    raise
+                entries = self._lookup_maps(flat)  # raises again if not a 1.0 store's refusal
+                log.info("the memo store speaks memo protocol 1.0; looking up with entry maps")
+                self._columnar = False
+                return entries
+            reply = decode_entries_reply(payload, self.spec)
+            if isinstance(reply, EntryColumns):
+                reply.check_answers(flat)
+                self._remember_columns(reply)
+                return reply
+            entries = list(reply.entries)
+        else:
+            entries = self._lookup_maps(flat)
+        for entry in entries:
             if entry is not None:
                 self._remember(entry)
+        return entries
+
+    def _lookup_maps(self, flat: np.ndarray) -> list[Entry | None]:
+        message = Lookup(self.spec.name, tuple(self.spec.key(i) for i in flat.tolist()))
+        reply = Entries.decode(self._request("lookup", message.encode()), self.spec)
+        if len(reply.entries) != len(flat):
+            raise SchemaError("memo_entries: the reply does not hold one item per key asked")
         return list(reply.entries)
 
     def _around(self, key: Sequence[int]) -> Iterable[tuple[int, ...]]:
@@ -262,7 +365,8 @@ class MemoClient:
     def cached(self) -> list[Entry]:
         """Every cached entry."""
         self._drain_events()
-        return list(self._cache.values())
+        return [entry for index in list(self._cache)
+                if (entry := self._entry_at(index)) is not None]
 
     def free_grid(self) -> np.ndarray:
         """Boolean array of shape ``(positions,) * dof``: True where the memo knows the
@@ -300,7 +404,7 @@ class MemoClient:
         if self.journal is not None:
             self.journal.add_observation(obs.to_wire())
         self._pending[obs.obs_id] = obs
-        known = self._cache.get(self.spec.index(obs.key))
+        known = self._entry_at(self.spec.index(obs.key))
         if known is not None and known.hit != obs.hit:
             self._fold_flag(known, obs)
         else:
@@ -330,13 +434,15 @@ class MemoClient:
 
     def _send_pending(self) -> None:
         while self._pending:
-            batch = list(self._pending.values())[:MAX_OBSERVATIONS]
-            message = Observe(self.spec.name, tuple(batch))
+            # a journal may hold observations of several robots (a worker restarted with
+            # another id): each robot's go on its own key
+            robot = next(iter(self._pending.values())).robot
+            batch = [o for o in self._pending.values() if o.robot == robot][:MAX_OBSERVATIONS]
             try:
-                ack = ObserveAck.decode(self._request("observe", message.encode()))
+                ack = self._observe(robot, batch)
             except MemoRequestError as exc:
-                if exc.code == "internal":
-                    raise
+                if exc.code in ("internal", "unregistered"):
+                    raise  # kept: sent again later, e.g. once an operator registered the robot
                 # refused as invalid: sending it again would be refused again
                 self._forget([o.obs_id for o in batch])
                 raise
@@ -418,3 +524,9 @@ class MemoClient:
 
     def __exit__(self, *_: object) -> None:
         self.close()
+
+
+def _found(reply: EntryColumns | list[Entry | None]) -> np.ndarray:
+    if isinstance(reply, EntryColumns):
+        return reply.found if reply.found is not None else np.ones(len(reply), bool)
+    return np.array([e is not None for e in reply], bool)

@@ -7,6 +7,7 @@ Exception tree::
     ├── StoreUnavailableError     no store answered in time (none running, or unreachable)
     ├── StorageError              the database cannot be opened, is locked or has another schema
     ├── JournalError              the client's journal cannot be read, written or locked
+    ├── RegistryError             a robot registration names a bad space, robot or operator
     └── NoPathError               no chain of known-free configurations joins two configurations
 
 Bad messages are :class:`schemas.SchemaError` (raised by the decoders); the service turns them
@@ -20,6 +21,7 @@ __all__ = [
     "MemoError",
     "MemoRequestError",
     "NoPathError",
+    "RegistryError",
     "StorageError",
     "StoreUnavailableError",
 ]
@@ -48,6 +50,10 @@ class StorageError(MemoError):
 
 class JournalError(MemoError):
     """The observation journal cannot be used."""
+
+
+class RegistryError(MemoError):
+    """A robot cannot be registered or unregistered as asked."""
 
 
 class NoPathError(MemoError):

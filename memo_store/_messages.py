@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from schemas import Fields, SchemaError, is_name, pack, unpack
+from schemas import Fields, ProtocolVersionError, SchemaError, is_name, pack, unpack
 
 from ._counters import Counters
 from ._space import SpaceSpec
@@ -22,6 +22,7 @@ __all__ = [
     "MAX_KEYS",
     "MAX_OBSERVATIONS",
     "MAX_SCAN",
+    "MEMO_VERSION",
     "Entries",
     "Entry",
     "Lookup",
@@ -51,7 +52,30 @@ MAX_DISTANCE = 1e7
 MAX_TIME = 1e11
 """Latest time accepted, s since the Unix epoch."""
 
+MEMO_VERSION = (1, 1)
+"""(major, minor) of the memo protocol, sent as ``memo_v`` by requests that use its additions
+(1.1: columnar look-up and scan replies); a request without ``memo_v`` is memo protocol 1.0."""
+
 Points = tuple[tuple[float, float], ...]
+
+
+def memo_minor(f: Fields) -> int:
+    """The memo protocol minor version a request asks for (0 without ``memo_v``); another
+    major version is refused."""
+    version = f.data.get("memo_v")
+    if version is None:
+        return 0
+    if (not isinstance(version, list) or len(version) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0
+                       for x in version)):
+        raise ProtocolVersionError(f"{f.where}: 'memo_v' must be [major, minor], got "
+                                   f"{str(version)[:40]}; this store speaks memo protocol "
+                                   f"{list(MEMO_VERSION)}")
+    if version[0] != MEMO_VERSION[0]:
+        raise ProtocolVersionError(f"memo protocol {version[0]}.{version[1]} is not compatible "
+                                   f"with {MEMO_VERSION[0]}.{MEMO_VERSION[1]}; upgrade the older "
+                                   "peer")
+    return int(version[1])
 
 
 def _points(value: Any, spec: SpaceSpec, where: str) -> Points:
@@ -255,7 +279,10 @@ class Lookup:
 
     @classmethod
     def decode(cls, payload: bytes, spec: SpaceSpec) -> Lookup:
-        f = unpack(payload, cls.TYPE)
+        return cls.from_fields(unpack(payload, cls.TYPE), spec)
+
+    @classmethod
+    def from_fields(cls, f: Fields, spec: SpaceSpec) -> Lookup:
         keys = f.list("keys", max_len=MAX_KEYS)
         return cls(space=_space_name(f), keys=tuple(
             spec.check_key(k, f"memo_lookup.keys[{i}]") for i, k in enumerate(keys)))
@@ -272,15 +299,21 @@ class Scan:
     """Return keys whose flat index is above this (-1: from the first)."""
     limit: int = MAX_SCAN
     """Most entries wanted, 1..MAX_SCAN."""
+    columnar: bool = False
+    """Ask for the reply as :class:`EntryColumns` (memo protocol 1.1); else :class:`Entries`."""
 
     def encode(self) -> bytes:
-        return pack(self.TYPE, {"space": self.space, "after": self.after, "limit": self.limit})
+        body: dict[str, Any] = {"space": self.space, "after": self.after, "limit": self.limit}
+        if self.columnar:
+            body["memo_v"] = list(MEMO_VERSION)
+        return pack(self.TYPE, body)
 
     @classmethod
     def decode(cls, payload: bytes) -> Scan:
         f = unpack(payload, cls.TYPE)
         return cls(space=_space_name(f), after=f.int("after", lo=-1, hi=2**62, default=-1),
-                   limit=f.int("limit", lo=1, hi=MAX_SCAN, default=MAX_SCAN))
+                   limit=f.int("limit", lo=1, hi=MAX_SCAN, default=MAX_SCAN),
+                   columnar=memo_minor(f) >= 1)
 
 
 @dataclass(frozen=True)
@@ -301,7 +334,10 @@ class Entries:
 
     @classmethod
     def decode(cls, payload: bytes, spec: SpaceSpec) -> Entries:
-        f = unpack(payload, cls.TYPE)
+        return cls.from_fields(unpack(payload, cls.TYPE), spec)
+
+    @classmethod
+    def from_fields(cls, f: Fields, spec: SpaceSpec) -> Entries:
         items = f.list("entries", max_len=max(MAX_KEYS, MAX_SCAN))
         return cls(space=_space_name(f), next=f.int("next", lo=-1, hi=2**62, default=-1),
                    entries=tuple(None if item is None else Entry.from_wire(

@@ -3,9 +3,11 @@
 Key expressions (``<p>`` is the deployment prefix, ``<space>`` a space name)::
 
     <p>/memo/<space>/open      query  memo_open      -> memo_space
-    <p>/memo/<space>/lookup    query  memo_lookup    -> memo_entries
-    <p>/memo/<space>/scan      query  memo_scan      -> memo_entries
-    <p>/memo/<space>/observe   query  memo_observe   -> memo_observe_ack (after the commit)
+    <p>/memo/<space>/lookup    query  memo_lookup    -> memo_entries (memo_columns: 1.1)
+    <p>/memo/<space>/scan      query  memo_scan      -> memo_entries (memo_columns: 1.1)
+    <p>/memo/<space>/observe/<robot>
+                               query  memo_observe   -> memo_observe_ack (after the commit)
+    <p>/memo/<space>/observe   query  memo_observe   -> memo_observe_ack (no robot in the key)
     <p>/memo/<space>/report    query  memo_report    -> memo_report_ack
     <p>/memo/<space>/events    put    memo_event     (one per new observation)
     <p>/memo/stats             query  memo_stats_request -> memo_stats
@@ -14,6 +16,11 @@ Queries arrive through zenoh FIFO channels and are answered on worker threads, s
 callback never blocks; every query is dropped (``with query:``) right after its one reply,
 or its sender would wait for its timeout. A request that does not validate gets an error reply
 (:class:`schemas.ErrorReply`) with the reason and changes nothing.
+
+Who may write: an observation sent on ``observe/<robot>`` must name that robot (the router's
+ACL lets each component send on its own robot's key only); with ``require_registration`` the
+robot must also be registered for the space (:mod:`memo_store._registry`) and the key without
+a robot is refused. Without it (the default, ``evofleet up``) any robot may write.
 """
 
 from __future__ import annotations
@@ -26,12 +33,13 @@ from typing import Any
 
 import zenoh
 
-from schemas import ErrorReply, Keys, ProtocolVersionError, SchemaError, TransportError
+from schemas import ErrorReply, Keys, ProtocolVersionError, SchemaError, TransportError, is_name
 
+from ._columns import FlatLookup, decode_lookup, max_batch
 from ._errors import MemoRequestError
 from ._messages import (
+    MAX_SCAN,
     Entries,
-    Lookup,
     MemoEvent,
     Observe,
     ObserveAck,
@@ -45,10 +53,14 @@ from ._messages import (
 from ._stats import stats_body
 from ._storage import MemoStorage
 
-__all__ = ["SPACE_VERBS", "MemoService"]
+__all__ = ["ROBOT_VERBS", "SPACE_VERBS", "MemoService"]
 
 SPACE_VERBS = ("open", "lookup", "scan", "observe", "report")
 """Queryables declared per space (``<p>/memo/*/<verb>``)."""
+ROBOT_VERBS = ("observe",)
+"""Queryables declared per space and robot (``<p>/memo/*/<verb>/*``): the key names the robot
+whose observations the request carries, so that the router's ACL can bind it to one user."""
+_OBSERVE_AS = "observe-as"
 _CHANNEL = 256
 log = logging.getLogger("memo_store")
 
@@ -58,10 +70,13 @@ Handler = Callable[[str, bytes], bytes]
 class MemoService:
     """Serves one :class:`MemoStorage` on a zenoh session until :meth:`close`."""
 
-    def __init__(self, session: Any, storage: MemoStorage, keys: Keys | None = None) -> None:
+    def __init__(self, session: Any, storage: MemoStorage, keys: Keys | None = None, *,
+                 require_registration: bool = False) -> None:
         self.session = session
         self.storage = storage
         self.keys = keys or Keys()
+        self.require_registration = require_registration
+        """Refuse observations of robots not registered for their space (closed policy)."""
         self.refused = 0
         """Requests answered with an error reply so far."""
         self._queryables: list[Any] = []
@@ -72,6 +87,7 @@ class MemoService:
 
     def start(self) -> MemoService:
         routes = [(verb, self.keys.memo("*", verb)) for verb in SPACE_VERBS]
+        routes.append((_OBSERVE_AS, self.keys.memo_observe("*", "*")))
         routes.append(("stats", self.keys.memo_stats()))
         for verb, key in routes:
             try:
@@ -85,8 +101,9 @@ class MemoService:
                                       name=f"memo-{verb}", daemon=True)
             thread.start()
             self._threads.append(thread)
-        log.info("memo store serving %s from %s (%d spaces)", self.keys.memo("*", "*"),
-                 self.storage.path, len(self.storage.spaces()))
+        log.info("memo store serving %s from %s (%d spaces; %s)", self.keys.memo("*", "*"),
+                 self.storage.path, len(self.storage.spaces()),
+                 "registered robots only" if self.require_registration else "any robot")
         return self
 
     def close(self) -> None:
@@ -119,10 +136,9 @@ class MemoService:
 
     def _answer(self, verb: str, query: Any) -> None:
         key = str(query.key_expr)
-        space = key.rsplit("/", 2)[-2] if verb != "stats" else ""
         payload = bytes(query.payload.to_bytes()) if query.payload is not None else b""
         try:
-            reply = self._handlers[verb](space, payload)
+            reply = self._handle(verb, key, payload)
         except ProtocolVersionError as exc:
             self._refuse(query, key, exc.reason, "version")
         except SchemaError as exc:
@@ -140,6 +156,14 @@ class MemoService:
         log.warning("refused %s (%s): %s", key, code, reason)
         query.reply_err(ErrorReply(reason=reason, code=code, details={"key": key}).encode())
 
+    def _handle(self, verb: str, key: str, payload: bytes) -> bytes:
+        if verb == _OBSERVE_AS:  # <p>/memo/<space>/observe/<robot>
+            chunks = key.split("/")  # a wildcard query may have fewer chunks
+            space, robot = (chunks[2], chunks[-1]) if len(chunks) == 5 else ("*", "")
+            return self._observe(space, payload, robot)
+        space = key.rsplit("/", 2)[-2] if verb != "stats" else ""
+        return self._handlers[verb](space, payload)
+
     # one handler per request kind ---------------------------------------------------------
 
     def _open(self, space: str, payload: bytes) -> bytes:
@@ -149,22 +173,28 @@ class MemoService:
 
     def _lookup(self, space: str, payload: bytes) -> bytes:
         spec = self.storage.spec(space)
-        message = Lookup.decode(payload, spec)
+        message = decode_lookup(payload, spec)
         _same_space(space, message.space)
+        if isinstance(message, FlatLookup):  # memo protocol 1.1: columns in, columns out
+            return self.storage.lookup_columns(space, message.flat).encode()
         return Entries(space=space, entries=tuple(self.storage.lookup(space, message.keys))
                        ).encode()
 
     def _scan(self, space: str, payload: bytes) -> bytes:
-        self.storage.spec(space)
+        spec = self.storage.spec(space)
         message = Scan.decode(payload)
         _same_space(space, message.space)
+        if message.columnar:
+            limit = min(message.limit, max_batch(spec, MAX_SCAN))
+            return self.storage.scan_columns(space, message.after, limit).encode()
         entries, after = self.storage.scan(space, message.after, message.limit)
         return Entries(space=space, entries=tuple(entries), next=after).encode()
 
-    def _observe(self, space: str, payload: bytes) -> bytes:
+    def _observe(self, space: str, payload: bytes, robot: str | None = None) -> bytes:
         spec = self.storage.spec(space)
         message = Observe.decode(payload, spec)
         _same_space(space, message.space)
+        self._check_sender(space, robot, message.observations)
         for obs in message.observations:
             if obs.physical != spec.physical:
                 raise MemoRequestError("bad_request", f"observation {obs.obs_id} of robot "
@@ -175,6 +205,31 @@ class MemoService:
         self._announce(space, accepted)
         return ObserveAck(accepted=tuple(o.obs_id for o, _ in accepted),
                           duplicate=tuple(duplicate)).encode()
+
+    def _check_sender(self, space: str, robot: str | None, observations: tuple[Any, ...]
+                      ) -> None:
+        """Every observation names the robot of its key, and that robot may write here."""
+        own_key = self.keys.memo_observe(space, "<robot>")
+        if robot is None:
+            if self.require_registration:
+                raise MemoRequestError("bad_request", "this store takes observations only from "
+                                       f"registered robots, on the key naming the robot: send "
+                                       f"them to {own_key}")
+            return
+        if not is_name(robot):
+            raise SchemaError(f"{robot!r} in the observe key is not a robot name; send the "
+                              f"observations to {own_key}")
+        for obs in observations:
+            if obs.robot != robot:
+                theirs = self.keys.memo_observe(space, obs.robot)
+                raise SchemaError(f"observation {obs.obs_id} names robot {obs.robot!r} but was "
+                                  f"sent on the key of robot {robot!r}; a robot sends only its "
+                                  f"own observations, each robot's to its own key ({theirs})")
+        if self.require_registration and not self.storage.registry.is_registered(space, robot):
+            raise MemoRequestError("unregistered", f"robot {robot!r} is not registered for space "
+                                   f"{space!r}, nothing of the request was stored; an operator "
+                                   f"registers it with `evofleet memo register --db "
+                                   f"{self.storage.path} --space {space} --robot {robot}`")
 
     def _announce(self, space: str, accepted: list[Any]) -> None:
         key = self.keys.memo(space, "events")

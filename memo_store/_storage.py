@@ -14,7 +14,9 @@ distance, sum of squared deviations for the spread, counts, first and last robot
 ``counters`` (per space, what clients reported), ``reporters`` (the last report sequence
 number applied per client, so that a report is counted once), ``disagreements`` (observations
 that contradicted their key's entry: another hit flag, or a mark farther than the space's
-tolerance from the mean; each is still stored and folded into the entry, never silently).
+tolerance from the mean; each is still stored and folded into the entry, never silently),
+``robots`` (which robot may write to which space, with who registered it and when; kept by
+:class:`memo_store._registry.RobotRegistry`, :attr:`MemoStorage.registry`).
 """
 
 from __future__ import annotations
@@ -25,13 +27,19 @@ import math
 import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ._columns import EntryColumns
 from ._counters import COUNTS, Counters
 from ._errors import MemoRequestError, StorageError
+from ._index import SpaceIndex
 from ._messages import Entry, Observation, SpaceInfo
+from ._registry import RobotRegistry
 from ._space import SpaceSpec
 
 __all__ = ["SCHEMA_VERSION", "MemoStorage", "SpaceTotals"]
@@ -98,12 +106,16 @@ class MemoStorage:
             self._db = sqlite3.connect(self.path, isolation_level=None,
                                        check_same_thread=False, timeout=10.0)
             self._prepare()
+            self.registry = RobotRegistry(self._db, self._lock)
+            """The robots registered per space (read at every observe request)."""
         except sqlite3.Error as exc:
             raise StorageError(f"cannot open the memo database {self.path}: {exc}; is it a "
                                "memo database, and not in use by another store?") from exc
         except OSError as exc:
             raise StorageError(f"cannot create {self.path.parent}: {exc.strerror}") from exc
         self._specs = {s.name: s for s in self._load_specs()}
+        self._indexes: dict[str, SpaceIndex] = {}
+        """Per space, the committed entries in memory (built at first use, see _index)."""
 
     def _prepare(self) -> None:
         db = self._db
@@ -157,31 +169,63 @@ class MemoStorage:
                 self._specs[spec.name] = spec
             row = self._db.execute("SELECT entries, observations, created FROM spaces "
                                    "WHERE name = ?", (spec.name,)).fetchone()
+        self._index(spec.name)
         return SpaceInfo(spec=spec, entries=row[0], observations=row[1], created=row[2])
 
     # reads --------------------------------------------------------------------------------
 
     def lookup(self, space: str, keys: tuple[tuple[int, ...], ...]) -> list[Entry | None]:
+        """The entries of ``keys``, in order (None where the space holds none)."""
         spec = self.spec(space)
-        found: dict[int, Entry] = {}
-        with self._lock:
-            indices = sorted({spec.index(k) for k in keys})
-            for start in range(0, len(indices), 500):
-                chunk = indices[start:start + 500]
-                marks = ", ".join("?" * len(chunk))
-                rows = self._db.execute(f"SELECT * FROM entries WHERE space = ? AND key IN "
-                                        f"({marks})", (space, *chunk)).fetchall()
-                found.update((row[1], _entry(spec, row)) for row in rows)
-        return [found.get(spec.index(k)) for k in keys]
+        flat = np.fromiter((spec.index(k) for k in keys), np.int64, len(keys))
+        return self.lookup_columns(space, flat).entries(spec)
+
+    def lookup_columns(self, space: str, flat: np.ndarray) -> EntryColumns:
+        """The entries of the keys of flat indices ``flat`` as columns, from memory."""
+        return self._index(space).lookup(flat)
 
     def scan(self, space: str, after: int, limit: int) -> tuple[list[Entry], int]:
         """Entries with a flat key above ``after``, in key order; and the next ``after``."""
+        page = self.scan_columns(space, after, limit)
+        return page.entries(self.spec(space)), page.next  # type: ignore[return-value]
+
+    def scan_columns(self, space: str, after: int, limit: int) -> EntryColumns:
+        """:meth:`scan` as columns, from memory."""
+        return self._index(space).scan(after, limit)
+
+    def index_bytes(self, space: str) -> int:
+        """Bytes the in-memory index of ``space`` holds."""
+        return self._index(space).nbytes()
+
+    def _index(self, space: str) -> SpaceIndex:
+        """The space's index, read from the committed rows the first time it is wanted."""
+        index = self._indexes.get(space)
+        if index is not None:
+            return index
         spec = self.spec(space)
+        # under the lock no observe transaction commits between the read and the moment the
+        # index is registered to receive the commits that follow
         with self._lock:
-            rows = self._db.execute("SELECT * FROM entries WHERE space = ? AND key > ? "
-                                    "ORDER BY key LIMIT ?", (space, after, limit)).fetchall()
-        entries = [_entry(spec, row) for row in rows]
-        return entries, (rows[-1][1] if len(rows) == limit else -1)
+            index = self._indexes.get(space)
+            if index is None:
+                index = SpaceIndex(spec)
+                index.load(self._db.execute(
+                    "SELECT key, points, m2, distance, count, hits, sees, first_robot, "
+                    "first_time, last_robot, last_time FROM entries WHERE space = ? "
+                    "ORDER BY key", (space,)))
+                self._indexes[space] = index
+        return index
+
+    def _index_committed(self, space: str, entries: list[Entry]) -> None:
+        """Bring the space's index in step with a transaction that has just committed."""
+        index = self._indexes.get(space)
+        if index is None:
+            return  # built from the database when first wanted, commit included
+        try:
+            index.apply(entries)
+        except Exception:  # the database has the rows: rebuild from it rather than serve stale
+            log.exception("memo index of space %s out of step; rebuilding it", space)
+            del self._indexes[space]
 
     def totals(self, space: str = "") -> list[SpaceTotals]:
         names = [space] if space else sorted(self._specs)
@@ -212,7 +256,8 @@ class MemoStorage:
         accepted: list[tuple[Observation, Entry]] = []
         duplicate: list[str] = []
         now = time.time()
-        with self._lock, self._transaction():
+        committed = lambda: self._index_committed(space, [e for _, e in accepted])  # noqa: E731
+        with self._lock, self._transaction(on_commit=committed):
             new_keys = 0
             for obs in observations:
                 cursor = self._db.execute(
@@ -321,21 +366,25 @@ class MemoStorage:
             names = [d[0] for d in cursor.description]
             return [dict(zip(names, row, strict=True)) for row in cursor.fetchall()]
 
-    def _transaction(self) -> _Transaction:
-        return _Transaction(self._db)
+    def _transaction(self, on_commit: Callable[[], None] | None = None) -> _Transaction:
+        return _Transaction(self._db, on_commit)
 
 
 class _Transaction:
-    """``BEGIN IMMEDIATE`` ... ``COMMIT`` (or ``ROLLBACK`` on an exception)."""
+    """``BEGIN IMMEDIATE`` ... ``COMMIT`` (or ``ROLLBACK`` on an exception); ``on_commit``
+    runs once the COMMIT returned (never after a rollback)."""
 
-    def __init__(self, db: sqlite3.Connection) -> None:
+    def __init__(self, db: sqlite3.Connection, on_commit: Callable[[], None] | None) -> None:
         self._db = db
+        self._on_commit = on_commit
 
     def __enter__(self) -> None:
         self._db.execute("BEGIN IMMEDIATE")
 
     def __exit__(self, kind: object, *_: object) -> None:
         self._db.execute("ROLLBACK" if kind is not None else "COMMIT")
+        if kind is None and self._on_commit is not None:
+            self._on_commit()
 
 
 def _entry(spec: SpaceSpec, row: tuple[Any, ...]) -> Entry:

@@ -58,6 +58,10 @@ class Keys:
     def memo(self, space: str, verb: str) -> str:
         return f"{self.prefix}/memo/{space}/{verb}"
 
+    def memo_observe(self, space: str, robot: str) -> str:
+        """Where ``robot`` sends its observations: the router's ACL can bind it to one user."""
+        return f"{self.prefix}/memo/{space}/observe/{robot}"
+
     def memo_stats(self) -> str:
         return f"{self.prefix}/memo/stats"
 

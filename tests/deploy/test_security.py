@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import ExitStack
+from contextlib import ExitStack, closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,14 +28,33 @@ import pytest
 zenoh = pytest.importorskip("zenoh")
 pytest.importorskip("cryptography")
 
-from evofleet._certs import (  # noqa: E402 - after the skips
+from evofleet import _cmd_memo  # noqa: E402 - after the skips
+from evofleet._certs import (  # noqa: E402
     issue_certificate,
     make_authority,
     render_template,
     write_fleet,
 )
-from memo_store import SPACE_VERBS  # noqa: E402
-from schemas import TransportError, free_endpoint, open_session, zenoh_config  # noqa: E402
+from memo_store import (  # noqa: E402
+    ROBOT_VERBS,
+    SPACE_VERBS,
+    MemoClient,
+    MemoRequestError,
+    MemoService,
+    MemoStorage,
+    ObserveAck,
+    OpenSpace,
+    SpaceSpec,
+    StoreUnavailableError,
+    request,
+)
+from schemas import (  # noqa: E402
+    TransportError,
+    free_endpoint,
+    open_session,
+    pack,
+    zenoh_config,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -182,8 +201,7 @@ def test_a_worker_does_its_job_result_and_memo_queries(fleet: Fleet) -> None:
                                      for user in ("coordinator", "memo", "worker-1"))
         for verb in ("jobs", "results", "status"):
             stack.enter_context(serve(coordinator, f"evofleet/{RUN}/{verb}", verb.encode()))
-        for verb in SPACE_VERBS:
-            stack.enter_context(serve(memo, f"evofleet/memo/*/{verb}", verb.encode()))
+        serve_memo_verbs(stack, memo)
         tokens, watch = observe_liveliness(coordinator, f"evofleet/{RUN}/workers/*")
         stack.enter_context(watch)
         events, subscriber = observe(worker, "evofleet/memo/*/events")
@@ -192,12 +210,28 @@ def test_a_worker_does_its_job_result_and_memo_queries(fleet: Fleet) -> None:
 
         assert answers(worker, f"evofleet/{RUN}/jobs", b"request") == [b"jobs"]
         assert answers(worker, f"evofleet/{RUN}/results", b"results") == [b"results"]
-        for verb in SPACE_VERBS:
-            assert answers(worker, f"evofleet/memo/arm3.A.ideal.sim/{verb}") == [verb.encode()]
+        for key, verb in memo_keys("arm3.A.ideal.sim", "sim-worker-1"):
+            assert answers(worker, key) == [verb.encode()]
         memo.put("evofleet/memo/arm3.A.ideal.sim/events", b"new")
         assert events.wait_for("evofleet/memo/arm3.A.ideal.sim/events")
         stack.enter_context(worker.liveliness().declare_token(f"evofleet/{RUN}/workers/worker-1"))
         assert tokens.wait_for(f"evofleet/{RUN}/workers/worker-1")
+
+
+def serve_memo_verbs(stack: ExitStack, memo: Any) -> None:
+    """Stand-in memo queryables answering their verb, on the keys the store declares."""
+    for verb in SPACE_VERBS:
+        stack.enter_context(serve(memo, f"evofleet/memo/*/{verb}", verb.encode()))
+    for verb in ROBOT_VERBS:
+        stack.enter_context(serve(memo, f"evofleet/memo/*/{verb}/*", verb.encode()))
+
+
+def memo_keys(space: str, robot: str) -> list[tuple[str, str]]:
+    """(key, verb) of every memo query a worker whose robot is ``robot`` makes: observations
+    go on the robot's own key, never on the key without a robot."""
+    return [*((f"evofleet/memo/{space}/{verb}", verb) for verb in SPACE_VERBS
+              if verb not in ROBOT_VERBS),
+            *((f"evofleet/memo/{space}/{verb}/{robot}", verb) for verb in ROBOT_VERBS)]
 
 
 def observe_liveliness(session: Any, key: str) -> tuple[Inbox, Any]:
@@ -301,6 +335,42 @@ def test_a_robot_agent_uses_its_own_keys_only(fleet: Fleet) -> None:
         assert answers(agent, f"evofleet/{RUN}/status") == []
 
 
+def test_a_robot_agent_runs_the_worker_it_hosts(fleet: Fleet) -> None:
+    """`evofleet agent --id arm1` is also worker arm1 with robot arm1, holding its driver
+    token: jobs, results, the memo and liveliness, under its own id only."""
+    with ExitStack() as stack:
+        coordinator, memo, agent = (stack.enter_context(fleet.connect(user))
+                                    for user in ("coordinator", "memo", "agent-arm1"))
+        for verb in ("jobs", "results"):
+            stack.enter_context(serve(coordinator, f"evofleet/{RUN}/{verb}", verb.encode()))
+        serve_memo_verbs(stack, memo)
+        tokens, watch = observe_liveliness(fleet.router, "evofleet/**")
+        stack.enter_context(watch)
+        events, subscriber = observe(agent, "evofleet/memo/*/events")
+        stack.enter_context(subscriber)
+        settle()
+
+        assert answers(agent, f"evofleet/{RUN}/jobs", b"request") == [b"jobs"]
+        assert answers(agent, f"evofleet/{RUN}/results", b"results") == [b"results"]
+        for key, verb in memo_keys("arm3.A.lab.phys", "arm1"):
+            assert answers(agent, key) == [verb.encode()]
+        memo.put("evofleet/memo/arm3.A.lab.phys/events", b"new")
+        assert events.wait_for("evofleet/memo/arm3.A.lab.phys/events")
+        for key in (f"evofleet/{RUN}/workers/worker-1", f"evofleet/{OTHER_RUN}/workers/arm1",
+                    f"evofleet/{RUN}/workers/arm1", "evofleet/agents/arm1/driver"):
+            stack.enter_context(agent.liveliness().declare_token(key))
+        assert tokens.wait_for("evofleet/agents/arm1/driver")
+        assert tokens.wait_for(f"evofleet/{RUN}/workers/arm1")
+        # the refused tokens were declared first: had they passed, they would be here
+        assert set(tokens.keys) == {f"evofleet/{RUN}/workers/arm1", "evofleet/agents/arm1/driver"}
+        assert answers(agent, f"evofleet/{OTHER_RUN}/jobs", b"request") == []
+        # a second agent arm1 elsewhere sees the driver token, and refuses to start
+        with fleet.connect("agent-arm1") as second:
+            held = [r.ok for r in second.liveliness().get("evofleet/agents/arm1/driver",
+                                                          timeout=1.0) if r.ok is not None]
+            assert [str(sample.key_expr) for sample in held] == ["evofleet/agents/arm1/driver"]
+
+
 def test_a_worker_drives_a_robot_agent(fleet: Fleet) -> None:
     with ExitStack() as stack:
         agent, worker = (stack.enter_context(fleet.connect(user))
@@ -312,6 +382,100 @@ def test_a_worker_drives_a_robot_agent(fleet: Fleet) -> None:
         assert answers(worker, "evofleet/agents/arm1/move", b"command") == [b"moved"]
         agent.put("evofleet/agents/arm1/state", b"state")
         assert states.wait_for("evofleet/agents/arm1/state")
+
+
+# ------------------------------------------------------------------ the memo: who may write
+SIM = SpaceSpec(name="arm3.A.ideal.sim", model="arm3", world="A", calibration="ideal",
+                physical=False)
+PHYS = SpaceSpec(name="arm3.A.lab.phys", model="arm3", world="A", calibration="lab",
+                 physical=True)
+PHYS_B = SpaceSpec(name="arm3.B.lab.phys", model="arm3", world="B", calibration="lab",
+                   physical=True)
+REGISTERED = ((PHYS, "arm1"), (PHYS, "arm2"), (SIM, "sim-worker-1"))
+"""Who the operator registered: arm1 for PHYS only, not for PHYS_B; not sim-worker-2."""
+ACL = "dropped by the ACL"
+POINTS = [[160.0, 228.0], [160.0, 158.0], [160.0, 103.0], [160.0, 63.0]]
+
+
+@pytest.fixture
+def memo_store(fleet: Fleet, tmp_path: Path) -> Iterator[MemoStorage]:
+    """The store as the memo user, requiring registration (as its systemd unit runs it), with
+    its spaces declared and the robots of REGISTERED registered."""
+    with fleet.connect("memo") as session, \
+            closing(MemoStorage(tmp_path / "memo.db")) as storage, \
+            MemoService(session, storage, require_registration=True):
+        for spec, robot in REGISTERED:
+            storage.registry.register(spec.name, robot, "operator@test")
+        settle()
+        for spec in (SIM, PHYS, PHYS_B):
+            request(fleet.router, f"evofleet/memo/{spec.name}/open", OpenSpace(spec).encode(),
+                    timeout_s=5.0)
+        yield storage
+
+
+def observe_key(space: SpaceSpec, robot: str | None) -> str:
+    return f"evofleet/memo/{space.name}/observe" + (f"/{robot}" if robot else "")
+
+
+def observe_message(space: SpaceSpec, robot: str) -> bytes:
+    observation = {"obs_id": f"{robot}:1", "key": [30, 30, 30], "points": POINTS, "hit": False,
+                   "see": True, "distance": 73.4, "robot": robot, "physical": space.physical,
+                   "time": time.time()}
+    return pack("memo_observe", {"space": space.name, "observations": [observation]})
+
+
+def test_registered_robots_write_to_the_memo_on_their_own_keys(fleet: Fleet,
+                                                              memo_store: MemoStorage) -> None:
+    """The memo clients of the robot agent and of a worker, through the ACL."""
+    for user, spec, robot in (("agent-arm1", PHYS, "arm1"), ("worker-1", SIM, "sim-worker-1")):
+        with fleet.connect(user) as session, MemoClient(session, spec, timeout_s=2.0) as client:
+            client.record(client.new_observation((30, 30, 30), POINTS, False, True, 73.4, robot,
+                                                 physical=spec.physical))
+            assert client.pending == 0
+        stored = memo_store.observations_of(spec.name, (30, 30, 30))
+        assert [o["robot"] for o in stored] == [robot]
+
+
+@pytest.mark.parametrize("user, space, key_robot, robot, refusal, inside", [
+    pytest.param("worker-2", SIM, "sim-worker-2", "sim-worker-2", "unregistered", None,
+                 id="robot-not-registered"),
+    pytest.param("agent-arm1", PHYS_B, "arm1", "arm1", "unregistered", None,
+                 id="robot-registered-for-another-space-only"),
+    pytest.param("agent-arm1", PHYS, "arm1", "arm2", "bad_request", None,
+                 id="payload-names-another-robot-than-its-key"),
+    pytest.param("worker-1", PHYS, "arm1", "arm1", ACL, "accepted",
+                 id="worker-on-a-robot-agents-key"),
+    pytest.param("agent-arm1", PHYS, "arm2", "arm2", ACL, "accepted",
+                 id="robot-agent-on-another-robots-key"),
+    pytest.param("worker-1", SIM, None, "sim-worker-1", ACL, "bad_request",
+                 id="key-without-a-robot"),
+    pytest.param("monitor", PHYS, "arm1", "arm1", ACL, "accepted",
+                 id="monitor-on-a-robots-key"),
+])
+def test_observations_the_memo_refuses(fleet: Fleet, memo_store: MemoStorage, user: str,
+                                       space: SpaceSpec, key_robot: str | None, robot: str,
+                                       refusal: str, inside: str | None) -> None:
+    """Each refusal stores nothing. The store's own refusals are error replies naming the
+    robot and the space; the ACL's are silence, and ``inside`` is what the store answers the
+    same request from inside the trust boundary (so the ACL alone stopped it)."""
+    key, message = observe_key(space, key_robot), observe_message(space, robot)
+    with fleet.connect(user) as session:
+        if refusal == ACL:
+            with pytest.raises(StoreUnavailableError):
+                request(session, key, message, timeout_s=1.0)
+        else:
+            with pytest.raises(MemoRequestError) as refused:
+                request(session, key, message, timeout_s=5.0)
+            assert refused.value.code == refusal
+            assert f"{robot!r}" in refused.value.reason and space.name in refused.value.reason
+    assert memo_store.totals(space.name)[0].observations == 0
+    if inside == "accepted":
+        ack = ObserveAck.decode(request(fleet.router, key, message, timeout_s=5.0))
+        assert ack.accepted == (f"{robot}:1",)
+    elif inside is not None:
+        with pytest.raises(MemoRequestError) as refused:
+            request(fleet.router, key, message, timeout_s=5.0)
+        assert refused.value.code == inside
 
 
 # ------------------------------------------------------------------ routers and the CLI
@@ -338,7 +502,9 @@ def wait_until(predicate: Callable[[], bool], what: str, timeout: float = 10.0) 
 
 
 def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path: Path) -> None:
-    """`evofleet router` listens where its file says; the others take --zenoh-config."""
+    """`evofleet router` listens where its file says; the others take --zenoh-config. The
+    worker evaluates through the memo, whose store requires registration (as its unit runs
+    it): the operator registered the worker's robot beforehand."""
     endpoint = tls(free_endpoint())
     router_file = tmp_path / "router.json5"
     router_file.write_text(fleet.configs["router"].read_text()
@@ -359,6 +525,9 @@ def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path
         started.append(process)
         return process
 
+    db, space = str(tmp_path / "memo.sqlite"), "fleet.A.sim"
+    assert _cmd_memo.main(["register", "--db", db, "--space", space,
+                           "--robot", "sim-worker-1"]) == 0
     try:
         start("router", "router", "--zenoh-config", str(router_file))
         wait_until(lambda: "router listening" in (tmp_path / "router.out").read_text(),
@@ -368,8 +537,9 @@ def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path
                             "--population", "20", "--max-evaluations", "40",
                             "--runs-dir", str(tmp_path / "runs"), "--json")
         start("worker", "worker", "--zenoh-config", str(client_files["worker-1"]),
-              "--robot", "sim", "--run", RUN, "--id", "worker-1")
-        memo = start("memo", "memo", "serve", "--db", str(tmp_path / "memo.sqlite"),
+              "--robot", "sim", "--run", RUN, "--id", "worker-1", "--memo", "--memo-space",
+              space, "--journal-dir", str(tmp_path / "journals"))
+        memo = start("memo", "memo", "serve", "--db", db, "--require-registration",
                      "--zenoh-config", str(client_files["memo"]))
         status = json.loads(_monitor(client_files["monitor"], coordinator, "status", "--json"))
         assert status["run"] == RUN
@@ -379,6 +549,8 @@ def test_cli_components_run_a_fleet_from_the_config_files(fleet: Fleet, tmp_path
         output = (tmp_path / "coordinator.out").read_text()
         assert coordinator.returncode == 0, output
         assert json.loads(output.strip().splitlines()[-1])["evaluations"] >= 40
+        stats = json.loads(_monitor(client_files["monitor"], memo, "memo", "stats", "--json"))
+        assert stats["spaces"][space]["observations"] > 0
     finally:
         for process in started:
             if process.poll() is None:
