@@ -241,7 +241,10 @@ def run_memo_queryables(count: int, seed: int) -> list[dict[str, Any]]:
     """Fuzz a live memo store's queryables; a refused request must store nothing."""
     import tempfile
 
+    import numpy as np
+
     from memo_store import (
+        FlatLookup,
         Lookup,
         MemoService,
         MemoStorage,
@@ -265,6 +268,9 @@ def run_memo_queryables(count: int, seed: int) -> list[dict[str, Any]]:
                                                    50.0, "fuzz", False, 1.0),)).encode(),
         "open": OpenSpace(spec).encode(),
     }
+    # protocol 1.1: packed look-ups, and observations on the robot's own key
+    valid["lookup (columnar)"] = FlatLookup(spec.name, np.array([0, 9], np.int64)).encode()
+    valid["observe/fuzz"] = valid["observe"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp, open_session("router", listen=[endpoint]), \
             open_session("client", connect=[endpoint]) as server, \
@@ -277,9 +283,11 @@ def run_memo_queryables(count: int, seed: int) -> list[dict[str, Any]]:
                 totals = query_stats(client)["totals"]
                 return (totals["entries"], totals["observations"], totals["lookups"])
 
-            for verb, sample in valid.items():
-                rows.append(_fuzz_memo_verb(client, f"evofleet/memo/{spec.name}/{verb}",
-                                            mutants(rng, sample), count, stored))
+            for label, sample in valid.items():
+                verb = label.split(" ")[0]
+                row = _fuzz_memo_verb(client, f"evofleet/memo/{spec.name}/{verb}",
+                                      mutants(rng, sample), count, stored)
+                rows.append({**row, "target": f"queryable {label}"})
             rows.append(_fuzz_memo_verb(client, "evofleet/memo/stats",
                                         mutants(rng, StatsRequest("").encode()), count, stored))
         finally:
