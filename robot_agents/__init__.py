@@ -27,6 +27,14 @@ from ._errors import (
     WorldFileError,
 )
 from ._robot import ArmRobot, MotorCommand, Robot, RobotInfo, SimArm
+from ._synthetic import (
+    MAX_SYNTHETIC_DOF,
+    SENSING_TERMINALS,
+    SyntheticArm,
+    joint_names,
+    motor_terminals,
+    synthetic_primitives,
+)
 from ._world import (
     DEFAULT_LINKS,
     POSITIONS_PER_JOINT,
@@ -44,7 +52,9 @@ __all__ = [
     "DEFAULT_LINKS",
     "EMULATED_DEVICES",
     "LINK_RADIUS",
+    "MAX_SYNTHETIC_DOF",
     "POSITIONS_PER_JOINT",
+    "SENSING_TERMINALS",
     "SOLUTION_PX",
     "SSC32",
     "STEP_DEGREES",
@@ -90,6 +100,7 @@ __all__ = [
     "ServoMap",
     "SimArm",
     "StopGuard",
+    "SyntheticArm",
     "VideoCaptureCamera",
     "VirtualClock",
     "VisionConfig",
@@ -110,9 +121,11 @@ __all__ = [
     "greedy_rollout",
     "index_config",
     "joint_marks",
+    "joint_names",
     "load_or_calibrate",
     "load_servo_map",
     "load_world",
+    "motor_terminals",
     "neighbours",
     "open_driver",
     "parse_world",
@@ -120,6 +133,7 @@ __all__ = [
     "same_workspace",
     "shortest_free_path",
     "solutions",
+    "synthetic_primitives",
 ]
 
 # Hardware, cameras and vision load OpenCV and pyserial: imported on first use, so that the
