@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Protocol
 
-from robot_agents import POSITIONS_PER_JOINT, ArmGeometry, ArmObservation, Config
+from robot_agents import POSITIONS_PER_JOINT, ArmGeometry, ArmObservation, Config, config_index
 from schemas import Program
 
 __all__ = [
@@ -64,6 +64,7 @@ class GeometrySource:
         self.observe = geometry.observe
         # The fast path's terminals, made on first use, and the observe they were made for.
         self._runner: tuple[_Runner, Callable[[Config], ArmObservation]] | None = None
+        self._lookup = geometry.cache_lookup()
         self._in_use = threading.Lock()
 
     def begin(self, start: Config) -> ArmObservation:
@@ -76,13 +77,25 @@ class GeometrySource:
                   trace: list[Config] | None) -> Evaluation:
         """The fast path of :func:`evaluate`, its terminals made once and reused."""
         if not self._in_use.acquire(blocking=False):  # another thread is evaluating here
-            return _geometry_runner(self.observe)(program, start, budget, trace)
+            return self._new_runner()(program, start, budget, trace)
         try:
             if self._runner is None or self._runner[1] is not self.observe:
-                self._runner = (_geometry_runner(self.observe), self.observe)
+                self._runner = (self._new_runner(), self.observe)
             return self._runner[0](program, start, budget, trace)
         finally:
             self._in_use.release()
+
+
+    def _new_runner(self) -> _Runner:
+        # The cache may be read directly only while observations are the geometry's own.
+        own = self.observe == self.geometry.observe and \
+            type(self.geometry).observe is ArmGeometry.observe
+        return _geometry_runner(self.observe, self._lookup if own else _unknown)
+
+
+def _unknown(key: int) -> None:
+    """A look-up that knows nothing: every observation goes through ``observe``."""
+    del key
 
 
 class _Finished(Exception):
@@ -241,17 +254,21 @@ def _is_plain_geometry(source: MotionSource) -> bool:
 _Runner = Callable[[Program, Config, int, "list[Config] | None"], Evaluation]
 
 
-def _geometry_runner(observe: Callable[[Config], ArmObservation]) -> _Runner:
+def _geometry_runner(observe: Callable[[Config], ArmObservation],
+                     lookup: Callable[[int], ArmObservation | None]) -> _Runner:
     """:func:`evaluate` on the ideal simulator: the same outcome, computed faster.
 
     The state of the arm lives in this frame's closure variables, which the terminals read and
-    write without attribute look-ups (``config`` is one list changed in place); the terminals
-    are made once and every evaluation resets the state. Unless a trace is wanted, a pass that
-    starts in the state of a recent pass (nearly every cycle a random program falls into is
-    only a pass or two long) ends the simulation of whole cycles: they are counted, not run.
+    write without attribute look-ups (``config`` is one list changed in place, ``key`` its
+    :func:`robot_agents.config_index`, moved by the joint's stride, so that a configuration
+    seen before is one ``lookup`` away); the terminals are made once and every evaluation
+    resets the state. Unless a trace is wanted, a pass that starts in the state of a recent
+    pass (nearly every cycle a random program falls into is only a pass or two long) ends the
+    simulation of whole cycles: they are counted, not run.
     """
     obs: ArmObservation
     config: list[int] = []
+    key = 0
     distance = 0.0
     steps = budget = 0
     closer = farther = hit_plus = hit_minus = False
@@ -260,9 +277,10 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation]) -> _Runner:
     def motor_for(joint: int, delta: int) -> Node:
         edge = POSITIONS_PER_JOINT - 1 if delta > 0 else 0  # no move past this position
         clockwise = delta > 0
+        stride = delta * POSITIONS_PER_JOINT ** (2 - joint)
 
         def motor() -> bool:
-            nonlocal obs, distance, steps, closer, farther, hit_plus, hit_minus
+            nonlocal obs, key, distance, steps, closer, farther, hit_plus, hit_minus
             if steps >= budget or distance <= SUCCESS_PX:
                 raise _Finished
             steps += 1
@@ -270,8 +288,11 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation]) -> _Runner:
             hit = False
             if position != edge:
                 config[joint] = position + delta
-                seen = observe(config)  # type: ignore[arg-type]
+                seen = lookup(key + stride)
+                if seen is None:
+                    seen = observe(config)  # type: ignore[arg-type]
                 if not seen.hit:
+                    key += stride
                     if clockwise:
                         hit_plus = False
                     else:
@@ -302,28 +323,26 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation]) -> _Runner:
 
     def run(program: Program, start: Config, budget_: int,
             trace: list[Config] | None) -> Evaluation:
-        nonlocal obs, config, distance, steps, budget, closer, farther, hit_plus, hit_minus
+        nonlocal obs, config, key, distance, steps, budget, closer, farther, hit_plus, hit_minus
         nonlocal record
         root = compile_program(program, terminals)
         obs = observe(start)
         config[:] = start
+        key = config_index(start)
         distance, steps, budget = obs.distance, 0, budget_
         closer = farther = hit_plus = hit_minus = False
         record = trace.append if trace is not None else None
-        # The pass-start states (configuration and the four flags: all that a later pass
-        # depends on) of the last three checks and the steps taken before each, the most
-        # recent first. Every second pass is checked: half the cost, and a cycle is still
+        # The pass-start states (the configuration's index and the four flags: all that a
+        # later pass depends on) of the last three checks and the steps taken before each, the
+        # most recent first. Every second pass is checked: half the cost, and a cycle is still
         # found at most two passes late (periods of 1, 2, 3, 4 and 6 passes).
         s1 = s2 = s3 = None
         t1 = t2 = t3 = 0
         watch = trace is None
-        check = False
         try:
-            while distance > SUCCESS_PX:
-                check = not check
-                if watch and check:
-                    state = (config[0], config[1], config[2], closer, farther, hit_plus,
-                             hit_minus)
+            while distance > SUCCESS_PX:  # two passes per round, the first one checked
+                if watch:
+                    state = (key, closer, farther, hit_plus, hit_minus)
                     period = (steps - t1 if state == s1 else steps - t2 if state == s2
                               else steps - t3 if state == s3 else 0)
                     if period:  # > 0: each pass of a cycle makes a motor command
@@ -331,6 +350,10 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation]) -> _Runner:
                         watch = False
                     else:
                         s3, t3, s2, t2, s1, t1 = s2, t2, s1, t1, state, steps
+                before = steps
+                root()
+                if steps == before or distance <= SUCCESS_PX:
+                    break
                 before = steps
                 root()
                 if steps == before:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from coordinator import grow
-from robot_agents import ArmGeometry, ArmObservation, Config, load_world
-from schemas import REACHING
+from robot_agents import ArmGeometry, ArmObservation, Config, config_index, load_world
+from schemas import REACHING, Program
 from workers import GeometrySource, evaluate
 
 
@@ -40,3 +40,32 @@ def test_fast_path_gives_the_general_outcome_and_trace(env: str, budget: int) ->
         assert fast_trace == plain_trace, program.to_text()
         untraced = evaluate(program, GeometrySource(geometry), world.start, budget)
         assert untraced == plain, program.to_text()
+
+
+def test_an_observe_put_in_place_of_the_geometrys_sees_every_move() -> None:
+    """The fast path reads the cache directly only while observations are the geometry's."""
+    world = load_world("A")
+    geometry = ArmGeometry(world)
+    program = Program.from_text("(IF-NOT HitPT Sp (IF Closer Em Wm))")
+    moved: list[Config] = []
+    expected = evaluate(program, PlainSource(geometry), world.start, 200, moved)
+    seen: list[tuple[int, ...]] = []  # the cache is warm: a bypassed observe sees the start
+
+    def counting(config: Config) -> ArmObservation:
+        seen.append(tuple(config))
+        return geometry.observe(config)
+
+    source = GeometrySource(geometry)
+    source.observe = counting  # type: ignore[method-assign]
+    assert evaluate(program, source, world.start, 200) == expected
+    assert len(moved) > 1 and set(moved) <= set(seen)
+
+
+def test_cache_lookup_knows_only_what_was_observed() -> None:
+    geometry = ArmGeometry(load_world("B"))
+    lookup = geometry.cache_lookup()
+    config = (10, 20, 30)
+    assert lookup(config_index(config)) is None
+    observed = geometry.observe(config)
+    assert lookup(config_index(config)) is observed
+    assert lookup(config_index((10, 20, 31))) is None
