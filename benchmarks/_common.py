@@ -13,11 +13,13 @@ import math
 import multiprocessing as mp
 import os
 import platform
+import pstats
 import signal
 import socket
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -36,7 +38,6 @@ __all__ = [
     "HandlerClock",
     "Timing",
     "add_common_options",
-    "apply_proposed_fixes",
     "emit",
     "load_env",
     "machine",
@@ -168,26 +169,48 @@ lease_s = 60.0
 
 
 class HandlerClock:
-    """Wraps a coordinator handler: call durations, first and last call, optional profile."""
+    """Wraps a coordinator handler: call durations, first and last call, optional profile.
+
+    A handler may be served by several threads at once: each has its own profiler (one
+    profiler enabled in two threads mixes their call stacks), merged by :attr:`profiler`.
+    """
 
     def __init__(self, handler: Callable[[bytes], bytes], profile: bool = False) -> None:
         self.handler = handler
         self.durations: list[float] = []
         self.first = self.last = 0.0
-        self.profiler = cProfile.Profile() if profile else None
+        self.first_cpu = self.last_cpu = 0.0
+        """The process's CPU time (time.process_time) at the first and last call, s."""
+        self.profile = profile
+        self._profilers: dict[int, cProfile.Profile] = {}
+
+    @property
+    def profiler(self) -> pstats.Stats | None:
+        """The handler threads' profiles merged (None when not profiling or never called)."""
+        profilers = list(self._profilers.values())
+        if not profilers:
+            return None
+        stats = pstats.Stats(profilers[0])
+        for other in profilers[1:]:
+            stats.add(other)
+        return stats
 
     def __call__(self, payload: bytes) -> bytes:
         started = time.perf_counter()
-        if self.profiler is not None:
-            self.profiler.enable()
+        self.first_cpu = self.first_cpu or time.process_time()
+        profiler = None
+        if self.profile:
+            profiler = self._profilers.setdefault(threading.get_ident(), cProfile.Profile())
+            profiler.enable()
         try:
             return self.handler(payload)
         finally:
-            if self.profiler is not None:
-                self.profiler.disable()
+            if profiler is not None:
+                profiler.disable()
             now = time.perf_counter()
             self.first = self.first or started
             self.last = now
+            self.last_cpu = time.process_time()
             self.durations.append(now - started)
 
 
@@ -209,13 +232,10 @@ def start_router(endpoint: str, log: Path) -> subprocess.Popen[bytes]:
     raise SystemExit(f"the router did not start on {endpoint}; see {log}")
 
 
-def sim_worker_main(endpoint: str, worker_id: str, batch: int, what_if: bool = False) -> None:
+def sim_worker_main(endpoint: str, worker_id: str, batch: int) -> None:
     """A spawned worker process on the ideal simulated arm (as ``evofleet worker``)."""
     from schemas import open_session
     from workers import SimBackend, Worker, WorkerConfig
-
-    if what_if:
-        apply_proposed_fixes()
 
     with open_session("client", connect=[endpoint]) as session:
         Worker(session, SimBackend(), WorkerConfig(worker_id=worker_id, batch=batch,
@@ -234,6 +254,8 @@ class FleetRun:
     """The coordinator's job-request handler."""
     results: HandlerClock
     """The coordinator's result handler."""
+    cpu_s: float = 0.0
+    """CPU time of the coordinator's process (all its threads) over the same span, s."""
 
 
 def run_fleet(run_text: str, tmp: Path, workers: int, target: Callable[..., None],
@@ -271,7 +293,8 @@ def run_fleet(run_text: str, tmp: Path, workers: int, target: Callable[..., None
     finally:
         os.kill(router.pid, signal.SIGTERM)
         router.wait(10)
-    return FleetRun(summary["evaluations"], results.last - jobs.first, jobs, results)
+    return FleetRun(summary["evaluations"], results.last - jobs.first, jobs, results,
+                    results.last_cpu - jobs.first_cpu)
 
 
 def save_plot(name: str, draw: Callable[[Any], None], title: str) -> Path:
@@ -291,104 +314,3 @@ def save_plot(name: str, draw: Callable[[Any], None], title: str) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
-
-
-# ------------------------------------------------------------------ what if
-def apply_proposed_fixes() -> list[str]:
-    """Patch in, at run time, the changes docs/performance.md proposes outside benchmarks/.
-
-    Each keeps its function's results (bytes, programs, selected indices, errors) and only
-    removes work: one validation pass with a local arity table, message dicts built without
-    ``dataclasses.asdict`` (which deep-copies every token), tournaments over the drawn
-    contestants instead of a numpy copy of the whole population, and no recursive walk
-    through lists of strings. For ``--what-if`` runs only; returns what was patched.
-    """
-    import dataclasses
-
-    import coordinator._replacement as replacement
-    import coordinator._selection as selection
-    import schemas._messages as messages
-    import schemas._program as program
-    import schemas._wire as wire
-
-    patched = []
-    original_from_tokens = program.Program.from_tokens.__func__  # type: ignore[attr-defined]
-
-    def from_tokens(cls: Any, tokens: Any, pset: Any = program.REACHING) -> Any:
-        if isinstance(tokens, (list, tuple)) and 0 < len(tokens) <= program.MAX_PROGRAM_TOKENS:
-            arity, slots = pset._arity, 1
-            open_children: list[int] = []
-            for token in tokens:
-                children = arity.get(token) if type(token) is str else None
-                if children is None or not slots or len(open_children) >= \
-                        program.MAX_PROGRAM_DEPTH:
-                    break
-                slots += children - 1
-                if children:
-                    open_children.append(children)
-                    continue
-                while open_children:
-                    open_children[-1] -= 1
-                    if open_children[-1]:
-                        break
-                    open_children.pop()
-            else:
-                if not slots:
-                    return cls(tuple(tokens), pset)
-        return original_from_tokens(cls, tokens, pset)  # raises the precise error
-
-    program.Program.from_tokens = classmethod(from_tokens)  # type: ignore[method-assign, assignment]
-    patched.append("Program.from_tokens: one pass, local arity table")
-
-    def shallow(obj: Any) -> dict[str, Any]:
-        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-
-    def job_batch_encode(self: Any) -> bytes:
-        return wire.pack(self.TYPE, {**shallow(self), "jobs": [
-            {"job_id": j.job_id, "program": list(j.program)} for j in self.jobs]})
-
-    def result_batch_encode(self: Any) -> bytes:
-        return wire.pack(self.TYPE, {"worker": self.worker, "results": [
-            {**shallow(r), "program": list(r.program)} for r in self.results]})
-
-    messages.JobBatch.encode = job_batch_encode  # type: ignore[method-assign]
-    messages.ResultBatch.encode = result_batch_encode  # type: ignore[method-assign]
-    patched.append("JobBatch/ResultBatch.encode: no dataclasses.asdict")
-
-    def select(self: Any, fitnesses: Any, rng: Any) -> int:
-        if not len(fitnesses):
-            raise ValueError("cannot select from an empty population; evaluate some first")
-        best, *others = rng.integers(len(fitnesses), size=self.size).tolist()
-        for index in others:
-            if fitnesses[index] > fitnesses[best]:
-                best = index
-        return int(best)
-
-    def slot(self: Any, fitnesses: Any, child_fitness: float, rng: Any) -> int | None:
-        if not len(fitnesses):
-            return None
-        loser, *others = rng.integers(len(fitnesses), size=self.size).tolist()
-        for index in others:
-            if fitnesses[index] < fitnesses[loser]:
-                loser = index
-        return loser if child_fitness >= fitnesses[loser] else None
-
-    selection.Tournament.select = select  # type: ignore[method-assign]
-    replacement.InverseTournament.slot = slot  # type: ignore[method-assign]
-    patched.append("Tournament.select / InverseTournament.slot: no numpy copy")
-
-    original_nesting = wire._check_nesting
-
-    def check_nesting(value: Any, depth: int) -> None:
-        if depth + 2 > wire._MAX_NESTING:
-            original_nesting(value, depth)
-        elif isinstance(value, dict):
-            for item in value.values():
-                check_nesting(item, depth + 1)
-        elif isinstance(value, list) and not all(type(item) is str for item in value):
-            for item in value:
-                check_nesting(item, depth + 1)
-
-    wire._check_nesting = check_nesting
-    patched.append("_check_nesting: lists of strings in one pass")
-    return patched

@@ -7,9 +7,12 @@ messages, acknowledgements and the durable result log. The run file gives a budg
 other way to stop.
 
 Per configuration (workers x batch size) one JSON line: jobs/s, the amortised time per job
-(wall time / jobs), the coordinator's time per job inside its two handlers, and the workers'
-round trips per job (ask + hand in, divided by the jobs of the batch) at p50 and p99.
-``--profile`` adds where the coordinator's handler time goes (cProfile of each handler thread).
+(wall time / jobs), the coordinator's time per job inside its two handlers (the result handler
+runs in several threads, so this can exceed the wall time), the CPU time per job of the
+coordinator's process and of the workers (which other work on the machine inflates less than
+wall time), and the workers' round trips per job (ask + hand in, divided by the jobs of the
+batch) at p50 and p99. ``--profile`` adds where the coordinator's handler time goes (cProfile of
+each handler thread, merged).
 
     python benchmarks/dispatch.py --json
     python benchmarks/dispatch.py --workers 1 2 4 8 --batch 1 8 32 --jobs 20000 --profile
@@ -18,7 +21,6 @@ round trips per job (ask + hand in, divided by the jobs of the batch) at p50 and
 from __future__ import annotations
 
 import argparse
-import cProfile
 import io
 import itertools
 import json
@@ -38,7 +40,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import (
     RUN_FILE,
     FleetRun,
-    apply_proposed_fixes,
     emit,
     machine,
     percentile,
@@ -92,16 +93,15 @@ class TimedSession:
         return replies
 
 
-def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str,
-                what_if: bool = False) -> None:
+def worker_main(endpoint: str, worker_id: str, batch: int, sign: float, out: str) -> None:
     """A spawned worker process: serve until the run is over, then write its round trips."""
-    if what_if:
-        apply_proposed_fixes()
     with open_session("client", connect=[endpoint]) as session:
         timed = TimedSession(session)
+        started = time.process_time()
         Worker(timed, InstantBackend(sign),  # type: ignore[arg-type]
                WorkerConfig(worker_id=worker_id, batch=batch, give_up_s=2.0)).run()
-    Path(out).write_text(json.dumps(round_trips(timed.queries)))
+    Path(out).write_text(json.dumps({"rounds": round_trips(timed.queries),
+                                     "cpu_s": time.process_time() - started}))
 
 
 def round_trips(queries: list[tuple[str, float, int]]) -> list[tuple[float, float, int]]:
@@ -116,17 +116,16 @@ def round_trips(queries: list[tuple[str, float, int]]) -> list[tuple[float, floa
 
 
 def measure(workers: int, batch: int, jobs: int, population: int, env: str,
-            checkpoint_s: float, profile: bool, sizes: str, tmp: Path,
-            what_if: bool = False) -> dict[str, Any]:
+            checkpoint_s: float, profile: bool, sizes: str, tmp: Path) -> dict[str, Any]:
     tag = f"w{workers}-b{batch}-{sizes}"
     outs = [tmp / f"{tag}-{i}.json" for i in range(workers)]
     run_text = RUN_FILE.format(env=env, seed=11, population=population, jobs=jobs,
                                max_batch=max(batch, 1), checkpoint_s=checkpoint_s)
     def worker_args(endpoint: str, i: int) -> tuple[Any, ...]:
-        return endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i]), what_if
+        return endpoint, f"{tag}-{i}", batch, SIGN[sizes], str(outs[i])
 
     fleet = run_fleet(run_text, tmp, workers, worker_main, worker_args, profile=profile)
-    record = {"programs": sizes, "what_if": what_if, **_record(workers, batch, fleet, outs)}
+    record = {"programs": sizes, **_record(workers, batch, fleet, outs)}
     if profile:
         evaluations = max(fleet.evaluations, 1)
         record.update(_breakdown(fleet.jobs.profiler, JOBS_PARTS, evaluations))
@@ -151,18 +150,19 @@ RESULTS_PARTS = {
     "results_tell": ("coordinator/_strategy.py", "tell"),
     "results_replacement": ("coordinator/_replacement.py", "slot"),
     "results_program_check": ("schemas/_program.py", "from_tokens"),
-    "results_log_append": ("coordinator/_checkpoint.py", "append"),
+    "results_log_write": ("coordinator/_checkpoint.py", "write"),
+    "results_log_sync": ("coordinator/_checkpoint.py", "sync"),
     "results_fdatasync": ("~", "<built-in method posix.fdatasync>"),
     "results_ack_encode": ("schemas/_messages.py", "encode"),
 }
 
 
-def _breakdown(profiler: cProfile.Profile | None, parts: dict[str, tuple[str, str]],
+def _breakdown(profiler: pstats.Stats | None, parts: dict[str, tuple[str, str]],
                jobs: int) -> dict[str, float]:
     """Cumulative microseconds per job spent in each part (parts may overlap)."""
     if profiler is None:
         return {}
-    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    stats = profiler.stats  # type: ignore[attr-defined]
     out = {}
     for name, (suffix, function) in parts.items():
         total = sum(ct for (path, _, func), (_, _, _, ct, _) in stats.items()
@@ -173,7 +173,8 @@ def _breakdown(profiler: cProfile.Profile | None, parts: dict[str, tuple[str, st
 
 def _record(workers: int, batch: int, fleet: FleetRun, outs: list[Path]) -> dict[str, Any]:
     evaluations, wall = fleet.evaluations, fleet.wall_s
-    rounds = [r for out in outs if out.exists() for r in json.loads(out.read_text())]
+    written = [json.loads(out.read_text()) for out in outs if out.exists()]
+    rounds = [r for run in written for r in run["rounds"]]
     per_job = [(ask + hand_in) / n for ask, hand_in, n in rounds if n]
     handler_s = sum(fleet.jobs.durations) + sum(fleet.results.durations)
     return rounded({
@@ -181,6 +182,9 @@ def _record(workers: int, batch: int, fleet: FleetRun, outs: list[Path]) -> dict
         "wall_s": wall, "jobs_per_s": evaluations / wall,
         "us_per_job": 1e6 * wall / evaluations,
         "coordinator_us_per_job": 1e6 * handler_s / evaluations,
+        # CPU time over the same span, which other work on the machine inflates less
+        "coordinator_cpu_us_per_job": 1e6 * fleet.cpu_s / evaluations,
+        "workers_cpu_us_per_job": 1e6 * sum(run["cpu_s"] for run in written) / evaluations,
         "jobs_handler_us_p50": 1e6 * percentile(fleet.jobs.durations, 0.5),
         "results_handler_us_p50": 1e6 * percentile(fleet.results.durations, 0.5),
         "round_trip_us_per_job_p50": 1e6 * percentile(per_job, 0.5) if per_job else None,
@@ -188,11 +192,12 @@ def _record(workers: int, batch: int, fleet: FleetRun, outs: list[Path]) -> dict
         **machine()})
 
 
-def _top(profiler: cProfile.Profile | None, lines: int = 14) -> list[str]:
+def _top(profiler: pstats.Stats | None, lines: int = 14) -> list[str]:
     if profiler is None:
         return []
     stream = io.StringIO()
-    pstats.Stats(profiler, stream=stream).sort_stats("tottime").print_stats(lines)
+    profiler.stream = stream  # type: ignore[attr-defined]
+    profiler.sort_stats("tottime").print_stats(lines)
     text = stream.getvalue().splitlines()
     start = next(i for i, line in enumerate(text) if line.strip().startswith("ncalls"))
     return [line.rstrip() for line in text[start:start + lines + 1]]
@@ -269,19 +274,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plot", action="store_true", help="save docs/img/perf_dispatch.png")
     parser.add_argument("--wire-sizes", type=int, nargs="*", default=[10, 50, 150],
                         help="program sizes of the message cost table (tokens; none: skip)")
-    parser.add_argument("--what-if", action="store_true",
-                        help="apply the fixes proposed in docs/performance.md at run time")
     args = parser.parse_args(argv)
-    if args.what_if:
-        apply_proposed_fixes()
     for record in wire_costs(args.wire_sizes):
-        record["what_if"] = args.what_if
         emit(record, args.json)
     records = []
     with tempfile.TemporaryDirectory(prefix="evofleet-dispatch-") as tmp:
         for sizes, workers, batch in itertools.product(args.programs, args.workers, args.batch):
             record = measure(workers, batch, args.jobs, args.population, args.env,
-                             args.checkpoint_s, args.profile, sizes, Path(tmp), args.what_if)
+                             args.checkpoint_s, args.profile, sizes, Path(tmp))
             profile = record.pop("profile", None)
             emit(record, args.json)
             records.append(record)

@@ -23,7 +23,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import (
     RUN_FILE,
-    apply_proposed_fixes,
     emit,
     load_env,
     machine,
@@ -37,12 +36,12 @@ SWEEPS = ("population", "workers", "steps")
 
 
 def point(env_path: str, tmp: Path, population: int, workers: int, batch: int, jobs: int,
-          seed: int, what_if: bool) -> dict[str, Any]:
+          seed: int) -> dict[str, Any]:
     run_text = RUN_FILE.format(env=env_path, seed=seed, population=population, jobs=jobs,
                                max_batch=32, checkpoint_s=2.0)
 
     def worker_args(endpoint: str, i: int) -> tuple[Any, ...]:
-        return endpoint, f"scale-{workers}-{i}", batch, what_if
+        return endpoint, f"scale-{workers}-{i}", batch
 
     fleet = run_fleet(run_text, tmp, workers, sim_worker_main, worker_args)
     return {"evaluations": fleet.evaluations, "wall_s": fleet.wall_s,
@@ -71,9 +70,9 @@ def sweep(name: str, args: argparse.Namespace, tmp: Path) -> list[dict[str, Any]
         world = tmp / f"{env.world.name}-{settings['steps']}.world"
         world.write_text(with_steps(env.text, settings["steps"]))
         measured = point(str(world), tmp, settings["population"], settings["workers"],
-                         args.batch, args.jobs, args.seed, args.what_if)
+                         args.batch, args.jobs, args.seed)
         record = rounded({"benchmark": "scaling", "sweep": name, "env": env.world.name,
-                          **settings, "batch": args.batch, "what_if": args.what_if,
+                          **settings, "batch": args.batch,
                           **measured, **machine()})
         emit(record, args.json)
         records.append(record)
@@ -92,8 +91,7 @@ def plot(name: str, records: list[dict[str, Any]]) -> None:
         axes.set_ylim(bottom=0)
 
     env = records[0]["env"]
-    suffix = "_what_if" if records[0]["what_if"] else ""
-    save_plot(f"scaling_{name}{suffix}", draw,
+    save_plot(f"scaling_{name}", draw,
               f"Fleet throughput vs {name} (env {env}, 2 cores)")
 
 
@@ -109,11 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1500, help="evaluations per point")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--plot", action="store_true", help="save one figure per sweep")
-    parser.add_argument("--what-if", action="store_true",
-                        help="apply the fixes proposed in docs/performance.md at run time")
     args = parser.parse_args(argv)
-    if args.what_if:
-        apply_proposed_fixes()
     with tempfile.TemporaryDirectory(prefix="evofleet-scaling-") as tmp:
         for name in args.sweep:
             records = sweep(name, args, Path(tmp))

@@ -2,10 +2,12 @@
 
 from ._checkpoint import ResultLog, read_checkpoint, write_atomic, write_checkpoint
 from ._config import REPLACEMENT_NAMES, GPConfig
+from ._draws import Draws
 from ._errors import CheckpointError, ConfigError, CoordinatorError, StateError
 from ._init import DUPLICATE_REDRAWS, full, grow, initial_programs, ramped
 from ._ledger import Lease, Ledger, Outcome
 from ._replacement import InverseTournament, Replacement, ReplaceWorst, replacement_for
+from ._report import write_fitness_curve
 from ._runconfig import (
     TASKS,
     DispatchConfig,
@@ -38,6 +40,7 @@ __all__ = [
     "CoordinatorError",
     "CoordinatorService",
     "DispatchConfig",
+    "Draws",
     "GPConfig",
     "InverseTournament",
     "Lease",
@@ -69,4 +72,5 @@ __all__ = [
     "with_gp",
     "write_atomic",
     "write_checkpoint",
+    "write_fitness_curve",
 ]

@@ -1,7 +1,7 @@
 """Steady-state replacement: which individual of a full population an evaluated child displaces.
 
 A replacement is a pure function of the population's fitnesses, the child's fitness and the
-random generator: it names the slot to overwrite, or None to discard the child.
+random draws: it names the slot to overwrite, or None to discard the child.
 """
 
 from __future__ import annotations
@@ -9,9 +9,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
-import numpy as np
-
 from ._config import GPConfig
+from ._draws import Draws
 from ._errors import ConfigError
 
 __all__ = ["InverseTournament", "ReplaceWorst", "Replacement", "replacement_for"]
@@ -22,7 +21,7 @@ class Replacement(ABC):
 
     @abstractmethod
     def slot(self, fitnesses: Sequence[float], child_fitness: float,
-             rng: np.random.Generator) -> int | None:
+             draws: Draws) -> int | None:
         """Index of ``fitnesses`` to overwrite with the child, or None to discard it."""
 
 
@@ -31,10 +30,10 @@ class ReplaceWorst(Replacement):
     fit; otherwise it is discarded. The population's worst fitness never decreases."""
 
     def slot(self, fitnesses: Sequence[float], child_fitness: float,
-             rng: np.random.Generator) -> int | None:
+             draws: Draws) -> int | None:
         if not len(fitnesses):
             return None
-        worst = int(np.argmin(np.asarray(fitnesses, dtype=np.float64)))
+        worst = fitnesses.index(min(fitnesses))  # the first of equals
         return worst if child_fitness >= fitnesses[worst] else None
 
     def __repr__(self) -> str:
@@ -51,12 +50,13 @@ class InverseTournament(Replacement):
         self.size = size
 
     def slot(self, fitnesses: Sequence[float], child_fitness: float,
-             rng: np.random.Generator) -> int | None:
+             draws: Draws) -> int | None:
         if not len(fitnesses):
             return None
-        contestants = rng.integers(len(fitnesses), size=self.size)
-        scores = np.asarray(fitnesses, dtype=np.float64)[contestants]
-        loser = int(contestants[int(np.argmin(scores))])
+        loser, *others = draws.indices(len(fitnesses), self.size)
+        for index in others:
+            if fitnesses[index] < fitnesses[loser]:
+                loser = index
         return loser if child_fitness >= fitnesses[loser] else None
 
     def __repr__(self) -> str:

@@ -11,13 +11,15 @@ __all__ = ["write_fitness_curve", "write_run_outputs"]
 
 
 def write_run_outputs(run_dir: Path, summary: dict[str, Any],
-                      history: Sequence[Sequence[float]], population: int) -> None:
+                      history: Sequence[Sequence[float]], population: int,
+                      curve: bool = True) -> None:
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (run_dir / "best_program.txt").write_text(summary["best_program"] + "\n")
     rows = ["evaluations,generations,best_fitness"]
     rows += [f"{int(e)},{e / population:.4f},{f:.4f}" for e, f in history]
     (run_dir / "fitness_curve.csv").write_text("\n".join(rows) + "\n")
-    write_fitness_curve(run_dir / "fitness_curve.png", history, population, summary)
+    if curve:
+        write_fitness_curve(run_dir / "fitness_curve.png", history, population, summary)
 
 
 def write_fitness_curve(path: Path, history: Sequence[Sequence[float]], population: int,

@@ -53,7 +53,8 @@ class DispatchConfig:
     checkpoint_s: float = 2.0
     """Interval between checkpoints, s."""
     linger_s: float = 1.0
-    """After the run ends, keep answering this long so workers learn it is over, s."""
+    """After the run ends, keep answering at most this long, until every live worker has been
+    told it is over, s."""
     retry_s: float = 0.05
     """Told to a worker that asks while nothing can be bred yet, s."""
 

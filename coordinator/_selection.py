@@ -5,8 +5,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
-import numpy as np
-
+from ._draws import Draws
 from ._errors import ConfigError
 
 __all__ = ["Selection", "Tournament"]
@@ -16,7 +15,7 @@ class Selection(ABC):
     """Picks the index of one parent from the fitnesses of the evaluated individuals."""
 
     @abstractmethod
-    def select(self, fitnesses: Sequence[float], rng: np.random.Generator) -> int:
+    def select(self, fitnesses: Sequence[float], draws: Draws) -> int:
         """Index into ``fitnesses`` (higher is better); ``fitnesses`` is not empty."""
 
 
@@ -33,12 +32,15 @@ class Tournament(Selection):
             raise ConfigError(f"tournament size is {size}; give at least 1")
         self.size = size
 
-    def select(self, fitnesses: Sequence[float], rng: np.random.Generator) -> int:
+    def select(self, fitnesses: Sequence[float], draws: Draws) -> int:
         if not len(fitnesses):
             raise ValueError("cannot select from an empty population; evaluate some first")
-        contestants = rng.integers(len(fitnesses), size=self.size)
-        scores = np.asarray(fitnesses, dtype=np.float64)[contestants]
-        return int(contestants[int(np.argmax(scores))])
+        # Only the contestants' fitnesses are looked at: no copy of the whole population.
+        best, *others = draws.indices(len(fitnesses), self.size)
+        for index in others:
+            if fitnesses[index] > fitnesses[best]:
+                best = index
+        return best
 
     def __repr__(self) -> str:
         return f"Tournament(size={self.size})"

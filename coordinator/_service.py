@@ -41,14 +41,19 @@ __all__ = ["CoordinatorService"]
 
 log = logging.getLogger("evofleet.coordinator")
 NO_FITNESS = -1e9
+RESULT_THREADS = 4
+"""Threads answering result hand-ins: the batches of workers that hand in together wait on
+the disk together and share one fdatasync (the result log's group commit)."""
 
 
 class CoordinatorService:
     """One run's coordinator on an open zenoh session."""
 
     def __init__(self, session: zenoh.Session, config: RunConfig, run_dir: Path,
-                 keys: Keys | None = None, resume: bool = False) -> None:
+                 keys: Keys | None = None, resume: bool = False, curve: bool = True) -> None:
         self.session = session
+        self.curve = curve
+        """Draw fitness_curve.png with the other outputs (False: the caller draws it)."""
         self.config = config
         self.keys = keys or Keys()
         self.run_dir = run_dir
@@ -60,6 +65,7 @@ class CoordinatorService:
         self._wall_before = 0.0
         self.counters = {"duplicates": 0, "late": 0, "rejected": 0}
         self.workers: dict[str, float | None] = {}  # worker -> time it vanished (None: alive)
+        self.told_done: set[str] = set()  # workers whose job request was answered 'done'
         self.done_reason: str | None = None
         run_dir.mkdir(parents=True, exist_ok=True)
         if resume:
@@ -82,7 +88,8 @@ class CoordinatorService:
         queryables = [self.session.declare_queryable(key, complete=True) for key, _ in handlers]
         threads = [threading.Thread(target=self._serve, args=(q, key, fn), daemon=True,
                                     name=f"serve-{key}") for q, (key, fn) in
-                   zip(queryables, handlers, strict=True)]
+                   zip(queryables, handlers, strict=True)
+                   for _ in range(RESULT_THREADS if fn == self._on_results else 1)]
         alive = self.session.liveliness().declare_subscriber(
             self.keys.workers(self.config.run), history=True)
         threads.append(threading.Thread(target=self._watch_workers, args=(alive,), daemon=True))
@@ -130,7 +137,8 @@ class CoordinatorService:
                 if on_progress:
                     on_progress(status)
                 last_progress = now
-            if done_at is not None and now - done_at >= self.config.dispatch.linger_s:
+            if done_at is not None and (now - done_at >= self.config.dispatch.linger_s
+                                        or self._every_worker_told()):
                 break
         self._checkpoint()
         self._write_outputs()
@@ -178,6 +186,10 @@ class CoordinatorService:
             jobs = [] if over else self._lease(request, deadline)
             retry = 0.0 if jobs else self.config.dispatch.retry_s
             done = self.done_reason is not None
+            if done and request.max_jobs > 0 and not request.renew:
+                # it asked for work after handing in what it had: nothing of it is in flight
+                # (a worker reading ahead renews the batch it still evaluates)
+                self.told_done.add(request.worker)
         return JobBatch(run=self.config.run, task=self.config.task, env=self.world_name,
                         world=self.world_text, budget=self._budget(),
                         lease_s=self.config.dispatch.lease_s, jobs=tuple(jobs), retry_s=retry,
@@ -200,7 +212,7 @@ class CoordinatorService:
         return jobs
 
     def _on_results(self, payload: bytes) -> bytes:
-        batch = ResultBatch.decode(payload)
+        batch = ResultBatch.decode(payload, issued=self._issued)
         lists: dict[str, list[str]] = {Outcome.ACCEPTED: [], Outcome.DUPLICATE: [],
                                        Outcome.LATE: []}
         records = []
@@ -210,22 +222,40 @@ class CoordinatorService:
                 outcome = self.ledger.settle(result.job_id, finished=over)
                 lists[outcome].append(result.job_id)
                 if outcome == Outcome.ACCEPTED:
-                    self.strategy.tell(Program.from_tokens(result.program), result.fitness)
+                    # ResultBatch.decode has validated the tokens (or found them to be the ones
+                    # this run issued for the job): no second pass over them
+                    self.strategy.tell(Program(result.program), result.fitness)
                     records.append({"job_id": result.job_id, "program": list(result.program),
                                     "fitness": result.fitness, "worker": batch.worker,
                                     "moves": result.moves})
-            # Durable before it is acknowledged: the reply is sent only after this returns.
-            self.log.append(records)
+            ticket = self.log.write(records)
             self.counters["duplicates"] += len(lists[Outcome.DUPLICATE])
             self.counters["late"] += len(lists[Outcome.LATE])
+        # Durable before it is acknowledged: the reply is sent only after this returns. Out of
+        # the lock, so breeding goes on while the disk works, and batches arriving meanwhile
+        # share the sync.
+        self.log.sync(ticket)
         return Ack(accepted=tuple(lists[Outcome.ACCEPTED]),
                    duplicate=tuple(lists[Outcome.DUPLICATE]),
                    late=tuple(lists[Outcome.LATE])).encode()
+
+    def _issued(self, job_id: str) -> tuple[str, ...] | None:
+        """The program leased as ``job_id``: a result echoing it needs no second validation.
+        Read without the lock (one dict look-up); a lease that ends meanwhile only means that
+        the result's program is validated after all."""
+        lease = self.ledger.leases.get(job_id)
+        return lease.program if lease is not None else None
 
     def _on_status(self, payload: bytes) -> bytes:
         if payload:  # a status query needs no payload; one that is sent must be well formed
             unpack(payload, "status_request")
         return self.status().encode()
+
+    def _every_worker_told(self) -> bool:
+        """Every worker has been told the run is over, or has vanished and had its jobs
+        requeued (so none is left waiting and the ledger holds no lease of a dead worker)."""
+        with self._lock:
+            return all(worker in self.told_done for worker in self.workers)
 
     # ----------------------------------------------------------------- failures
     def _watch_workers(self, subscriber: zenoh.Subscriber) -> None:
@@ -313,7 +343,7 @@ class CoordinatorService:
         with self._lock:
             history = list(self.strategy.best_history)
         write_run_outputs(self.run_dir, self.summary(), history,
-                          self.config.gp.population)
+                          self.config.gp.population, curve=self.curve)
 
 
 def _describe(config: RunConfig) -> dict[str, Any]:

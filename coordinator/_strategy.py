@@ -19,6 +19,7 @@ import numpy as np
 from schemas import REACHING, PrimitiveSet, Program, SchemaError
 
 from ._config import GPConfig
+from ._draws import Draws
 from ._errors import StateError
 from ._init import initial_programs
 from ._replacement import replacement_for
@@ -29,8 +30,12 @@ __all__ = ["STOP_REASONS", "SteadyState", "Strategy"]
 
 STOP_REASONS = ("solved", "stagnation", "budget")
 """What :meth:`Strategy.stop_reason` can return besides None."""
-STATE_VERSION = 1
-"""Layout version of :meth:`SteadyState.state`."""
+HANDED_OUT_KEPT = 4096
+"""Programs handed out and not yet told that are kept, so that a tell gets back the same
+object, with the depth table its breeding made (a cache: no part of the state)."""
+STATE_VERSION = 2
+"""Layout version of :meth:`SteadyState.state` (2 added the pending uniform draws)."""
+_READABLE_VERSIONS = (1, STATE_VERSION)
 
 
 class Strategy(ABC):
@@ -101,6 +106,7 @@ class SteadyState(Strategy):
         self.config = config
         self.pset = pset
         self._rng = rng
+        self._draws = Draws(rng)
         self._selection = Tournament(config.tournament)
         self._replacement = replacement_for(config)
         self._operators: list[tuple[float, Variation]] = [
@@ -110,6 +116,7 @@ class SteadyState(Strategy):
                                               config.max_tokens)),
         ]
         self._queue: deque[Program] = deque()
+        self._handed_out: dict[tuple[str, ...], Program] = {}
         self._programs: list[Program] = []
         self._fitnesses: list[float] = []
         self._evaluations = 0
@@ -125,12 +132,16 @@ class SteadyState(Strategy):
         if not self._programs:
             return None
         operator = self._operator()
-        parents = [self._programs[self._selection.select(self._fitnesses, self._rng)]
+        parents = [self._programs[self._selection.select(self._fitnesses, self._draws)]
                    for _ in range(operator.parents)]
-        return operator.vary(parents, self._rng)
+        child = operator.vary(parents, self._draws)
+        self._handed_out[child.tokens] = child
+        if len(self._handed_out) > HANDED_OUT_KEPT:
+            del self._handed_out[next(iter(self._handed_out))]  # the oldest
+        return child
 
     def _operator(self) -> Variation:
-        draw = self._rng.random()
+        draw = self._draws.random()
         total = 0.0
         for rate, operator in self._operators:
             total += rate
@@ -140,6 +151,7 @@ class SteadyState(Strategy):
         return next(op for rate, op in reversed(self._operators) if rate > 0)
 
     def tell(self, program: Program, fitness: float) -> None:
+        program = self._handed_out.pop(program.tokens, program)
         fitness = _comparable(fitness)
         self._evaluations += 1
         if self._best is None or fitness > self._best[1]:
@@ -150,7 +162,7 @@ class SteadyState(Strategy):
             self._programs.append(program)
             self._fitnesses.append(fitness)
             return
-        slot = self._replacement.slot(self._fitnesses, fitness, self._rng)
+        slot = self._replacement.slot(self._fitnesses, fitness, self._draws)
         if slot is not None:
             self._programs[slot] = program
             self._fitnesses[slot] = fitness
@@ -210,6 +222,7 @@ class SteadyState(Strategy):
             "fitnesses": list(self._fitnesses),
             "queue": [list(p.tokens) for p in self._queue],
             "rng": _rng_state(self._rng),
+            "draws": self._draws.pending(),
             "evaluations": self._evaluations,
             "improved_at": self._improved_at,
             "best": best,
@@ -231,10 +244,11 @@ class SteadyState(Strategy):
     @classmethod
     def _restore(cls, state: dict[str, Any], config: GPConfig,
                  pset: PrimitiveSet) -> SteadyState:
-        if state.get("strategy") != "steady-state" or state.get("version") != STATE_VERSION:
+        if (state.get("strategy") != "steady-state"
+                or state.get("version") not in _READABLE_VERSIONS):
             raise StateError(f"state is of strategy {state.get('strategy')!r} version "
-                             f"{state.get('version')!r}; this reads steady-state version "
-                             f"{STATE_VERSION}")
+                             f"{state.get('version')!r}; this reads steady-state versions "
+                             f"{', '.join(map(str, _READABLE_VERSIONS))}")
         if state["pset"] != pset.name:
             raise StateError(f"state is of task {state['pset']!r}, not {pset.name!r}; "
                              "resume it with its own primitive set")
@@ -246,6 +260,8 @@ class SteadyState(Strategy):
                              "with the population size of the run")
         strategy = cls.__new__(cls)
         strategy._setup(config, pset, _rng_from(state["rng"]))
+        # Version 1 drew nothing ahead; its runs continue with fresh blocks of draws.
+        strategy._draws = Draws(strategy._rng, _uniforms(state.get("draws", [])))
         strategy._programs, strategy._fitnesses = programs, fitnesses
         strategy._queue.extend(_program(tokens, pset) for tokens in state["queue"])
         strategy._evaluations = _count(state["evaluations"])
@@ -261,6 +277,13 @@ def _comparable(fitness: float) -> float:
     """A fitness as a float that orders: NaN (a broken evaluation) ranks below everything."""
     value = float(fitness)
     return -math.inf if math.isnan(value) else value
+
+
+def _uniforms(values: object) -> list[float]:
+    if not isinstance(values, list) or not all(
+            isinstance(u, float) and 0.0 <= u < 1.0 for u in values):
+        raise StateError("state's pending draws must be a list of floats in [0, 1)")
+    return values
 
 
 def _count(value: object) -> int:

@@ -1,8 +1,10 @@
 """Variation operators: subtree crossover, subtree mutation and reproduction.
 
-Every child is a validated :class:`schemas.Program` within the operator's depth and size
+Every child is a valid :class:`schemas.Program` within the operator's depth and size
 limits: a child that would be deeper than ``max_depth`` or longer than ``max_tokens`` is
-replaced by a copy of its (first) parent, as Koza does.
+replaced by a copy of its (first) parent, as Koza does. A child is spliced from whole subtrees
+of valid programs (:meth:`schemas.Program.splice`), its depth table made from its parents'
+(each computed once per program), so it needs no second validation token by token.
 """
 
 from __future__ import annotations
@@ -10,10 +12,9 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
-import numpy as np
-
 from schemas import Program
 
+from ._draws import Draws
 from ._errors import ConfigError
 from ._init import grow
 
@@ -37,7 +38,7 @@ class Variation(ABC):
     """How many parents :meth:`vary` takes."""
 
     @abstractmethod
-    def vary(self, parents: Sequence[Program], rng: np.random.Generator) -> Program:
+    def vary(self, parents: Sequence[Program], draws: Draws) -> Program:
         """One child of ``parents`` (exactly :attr:`parents` of them)."""
 
 
@@ -46,7 +47,7 @@ class Reproduction(Variation):
 
     parents = 1
 
-    def vary(self, parents: Sequence[Program], rng: np.random.Generator) -> Program:
+    def vary(self, parents: Sequence[Program], draws: Draws) -> Program:
         (parent,) = parents
         return Program(parent.tokens, parent.pset)
 
@@ -64,17 +65,14 @@ class _Bounded(Variation):
         self.max_depth = max_depth
         self.max_tokens = max_tokens
 
-    def _splice(self, parent: Program, depths: list[int], start: int,
-                subtree: Sequence[str], subtree_depth: int) -> Program:
-        """``parent`` with the subtree at ``start`` replaced, or ``parent`` if it would not fit."""
-        end = parent.subtree_end(start)
-        size = len(parent) - (end - start) + len(subtree)
-        outside = max([*depths[:start], *depths[end:]], default=0)
-        depth = max(outside, depths[start] - 1 + subtree_depth)
-        if size > self.max_tokens or depth > self.max_depth:
+    def _splice(self, parent: Program, start: int, donor: Program,
+                donor_start: int) -> Program:
+        """``parent`` with the subtree at ``start`` replaced by ``donor``'s at ``donor_start``,
+        or ``parent`` itself if the child would not fit the limits."""
+        child = parent.splice(start, donor, donor_start)
+        if len(child) > self.max_tokens or child.depth > self.max_depth:
             return parent
-        tokens = (*parent.tokens[:start], *subtree, *parent.tokens[end:])
-        return Program.from_tokens(tokens, parent.pset)
+        return child
 
 
 class SubtreeCrossover(_Bounded):
@@ -91,16 +89,11 @@ class SubtreeCrossover(_Bounded):
             raise ConfigError(f"internal_rate is {internal_rate}; give a fraction 0..1")
         self.internal_rate = internal_rate
 
-    def vary(self, parents: Sequence[Program], rng: np.random.Generator) -> Program:
+    def vary(self, parents: Sequence[Program], draws: Draws) -> Program:
         receiver, donor = parents
-        start = choose_point(receiver, rng, self.internal_rate)
-        donor_start = choose_point(donor, rng, self.internal_rate)
-        donor_end = donor.subtree_end(donor_start)
-        donor_depths = donor.depths()
-        subtree_depth = (max(donor_depths[donor_start:donor_end])
-                         - donor_depths[donor_start] + 1)
-        return self._splice(receiver, receiver.depths(), start,
-                            donor.tokens[donor_start:donor_end], subtree_depth)
+        start = choose_point(receiver, draws, self.internal_rate)
+        donor_start = choose_point(donor, draws, self.internal_rate)
+        return self._splice(receiver, start, donor, donor_start)
 
     def __repr__(self) -> str:
         return (f"SubtreeCrossover(max_depth={self.max_depth}, max_tokens={self.max_tokens}, "
@@ -121,26 +114,23 @@ class SubtreeMutation(_Bounded):
         self.depth = depth
         self.internal_rate = internal_rate
 
-    def vary(self, parents: Sequence[Program], rng: np.random.Generator) -> Program:
+    def vary(self, parents: Sequence[Program], draws: Draws) -> Program:
         (parent,) = parents
-        start = choose_point(parent, rng, self.internal_rate)
-        subtree = grow(parent.pset, self.depth, rng)
-        return self._splice(parent, parent.depths(), start, subtree.tokens, subtree.depth)
+        start = choose_point(parent, draws, self.internal_rate)
+        subtree = grow(parent.pset, self.depth, draws.rng)
+        return self._splice(parent, start, subtree, 0)
 
     def __repr__(self) -> str:
         return (f"SubtreeMutation(depth={self.depth}, max_depth={self.max_depth}, "
                 f"max_tokens={self.max_tokens}, internal_rate={self.internal_rate})")
 
 
-def choose_point(program: Program, rng: np.random.Generator,
-                 internal_rate: float | None = None) -> int:
+def choose_point(program: Program, draws: Draws, internal_rate: float | None = None) -> int:
     """Index of a node of ``program``: uniform over all nodes when ``internal_rate`` is None,
     else a function node with probability ``internal_rate`` and a leaf otherwise."""
     if internal_rate is None:
-        return int(rng.integers(len(program)))
-    arity = program.pset.arity
-    internal = [i for i, token in enumerate(program.tokens) if arity(token)]
-    leaves = [i for i, token in enumerate(program.tokens) if not arity(token)]
-    pick_internal = rng.random() < internal_rate
+        return draws.below(len(program))
+    internal, leaves = program.function_nodes, program.leaf_nodes
+    pick_internal = draws.random() < internal_rate
     pool = internal if (pick_internal and internal) or not leaves else leaves
-    return pool[int(rng.integers(len(pool)))]
+    return pool[draws.below(len(pool))]

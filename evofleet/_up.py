@@ -1,7 +1,11 @@
-"""``evofleet up``: a whole local fleet (router, coordinator, N workers) as spawned processes.
+"""``evofleet up``: a whole local fleet (router, coordinator, N workers) on one machine.
 
-Children are started with the ``spawn`` context (zenoh sessions are not fork-safe), each logs
-to ``<run_dir>/logs/``, and only the processes started here are ended, by their own handles.
+The router (a zenoh session in router mode listening on ``--listen``) and the coordinator run
+in this process; the workers (and, with ``--online``, the memo store) are children started with
+the ``spawn`` context (zenoh sessions are not fork-safe), all at once. Each logs to
+``<run_dir>/logs/``, and only the processes started here are ended, by their own handles.
+The run ends as soon as it is decided and every worker has been told; the summary is printed
+before the fitness curve is drawn.
 """
 
 from __future__ import annotations
@@ -10,13 +14,13 @@ import argparse
 import json
 import multiprocessing as mp
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
 from ._cmd_fleet import add_experiment_options, run_config_from
-from ._common import install_stop_handlers
-from ._processfleet import wait_for_port
+from ._common import install_stop_handlers, setup_logging
 
 __all__ = ["register_up"]
 
@@ -42,6 +46,8 @@ def register_up(subparsers: Any) -> None:
                    "worker) instead of one shared by all, to measure what sharing buys")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line last")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
+    p.add_argument("--no-plot", action="store_true",
+                   help="do not draw fitness_curve.png (the CSV is still written)")
     p.add_argument("--prefix", default="evofleet", help="key expression prefix")
     p.set_defaults(func=cmd_up)
 
@@ -64,7 +70,7 @@ def _child(argv: list[str]) -> None:
 
 
 class _Fleet:
-    """The processes of one local fleet."""
+    """The child processes of one local fleet (memo store and workers)."""
 
     def __init__(self, endpoint: str, prefix: str, log_dir: Path) -> None:
         self.ctx = mp.get_context("spawn")
@@ -72,29 +78,31 @@ class _Fleet:
         self.prefix = prefix
         self.log_dir = log_dir
         self.children: dict[str, mp.process.BaseProcess] = {}
+        self.worker_ids: dict[str, str] = {}
+        """Child name -> the worker id it serves under."""
 
     def start(self, name: str, argv: list[str]) -> mp.process.BaseProcess:
-        full = [*argv, "--log-file", str(self.log_dir / f"{name}.log")]
-        if argv[0] != "router":
-            full += ["--connect", self.endpoint, "--prefix", self.prefix]
+        full = [*argv, "--log-file", str(self.log_dir / f"{name}.log"),
+                "--connect", self.endpoint, "--prefix", self.prefix]
         process = self.ctx.Process(target=_child, args=(full,), name=name, daemon=False)
         process.start()
         self.children[name] = process
         return process
 
+    def workers(self) -> list[mp.process.BaseProcess]:
+        return [p for name, p in self.children.items() if name.startswith("worker")]
+
     def workers_failed(self) -> bool:
         """No worker is left and at least one of them crashed."""
-        workers = [p for name, p in self.children.items() if name.startswith("worker")]
+        workers = self.workers()
         return not any(p.is_alive() for p in workers) and any(p.exitcode for p in workers)
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL.
-
-        The router goes last, and is not waited for: it never exits by itself.
-        """
-        ordered = sorted(self.children.items(), key=lambda item: item[0] == "router")
-        for name, process in ordered:
-            process.join(0.0 if name == "router" else timeout)
+        """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL."""
+        deadline = time.monotonic() + timeout
+        for process in self.children.values():
+            process.join(max(0.0, deadline - time.monotonic()))
+        for process in self.children.values():
             for end in (process.terminate, process.kill):
                 if process.is_alive():
                     end()
@@ -127,109 +135,152 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 2
     run_dir = args.runs_dir / config.run
     run_dir.mkdir(parents=True, exist_ok=True)
+    setup_logging(0, run_dir / "logs" / "coordinator.log")
     fleet = _Fleet(endpoint, args.prefix, run_dir / "logs")
-    interrupted = install_stop_handlers(lambda: None)
     try:
-        summary = _run_fleet(fleet, args, config, run_dir, endpoint, interrupted)
+        outcome = _run_fleet(fleet, args, config, run_dir, endpoint)
     finally:
         fleet.stop()
-    if summary is None:
+    if outcome is None:
         print("evofleet up: interrupted; continue with `evofleet coordinator --resume "
               f"{run_dir}` and workers", file=sys.stderr)
         return 130
-    _print(summary, args.json)
+    summary, history = outcome
+    if not args.no_plot:
+        from coordinator import write_fitness_curve
+
+        write_fitness_curve(run_dir / "fitness_curve.png", history, config.gp.population,
+                            summary)
     return 0 if summary.get("evaluations", 0) > 0 else 1
 
 
 def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Path,
-               endpoint: str, interrupted: Any) -> dict[str, Any] | None:
+               endpoint: str) -> tuple[dict[str, Any], list[Any]] | None:
+    """Router and coordinator in this process, memo store and workers as children.
+
+    Everything starts at once: the router session listens before any child is spawned, and a
+    worker that asks before the coordinator serves simply asks again. The summary is printed
+    as soon as the run is over (before the children have exited and the curve is drawn).
+    """
     (run_dir / "run_options.json").write_text(json.dumps({"workers": args.workers,
                                                           "endpoint": endpoint}) + "\n")
-    fleet.start("router", ["router", "--listen", endpoint])
-    wait_for_port(endpoint)
+    with _router_session(endpoint) as session:
+        memo_argv = _start_children(fleet, args, config, run_dir)
+        from coordinator import CoordinatorService
+        from schemas import Keys
+
+        if args.online:
+            _wait_for_memo(session, args.prefix)
+        service = CoordinatorService(session, config, run_dir, keys=Keys(args.prefix),
+                                     curve=False)
+        interrupted = install_stop_handlers(service.stop)
+        workers_failed = _Watch(fleet, service)
+        progress = _Progress(enabled=not args.quiet)
+        summary = service.run(on_progress=progress.show)
+        progress.close()
+        workers_failed.stop()
+        if workers_failed.fired:
+            print(f"\nevofleet up: every worker has exited and some failed; see "
+                  f"{run_dir / 'logs'}; continue with `evofleet coordinator --resume "
+                  f"{run_dir}`", file=sys.stderr)
+        if interrupted.is_set() or workers_failed.fired:
+            _let_workers_leave(fleet, set())  # none was told: the run did not end
+            return None
+        if memo_argv:
+            _let_workers_leave(fleet, service.told_done, timeout=30.0)  # counts come at exit
+            summary["memo"] = _memo_summary(session, args.prefix)
+            (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        _print(summary, args.json)
+        _let_workers_leave(fleet, service.told_done)
+        return summary, list(service.strategy.best_history)
+
+
+def _router_session(endpoint: str) -> Any:
+    """A zenoh session in router mode listening on ``endpoint``: the fleet's router.
+
+    Scouting is off, so its delay (0.5 s by default, spent inside ``open``) buys nothing.
+    """
+    import zenoh
+
+    from schemas import TransportError, zenoh_config
+
+    config = zenoh_config("router", listen=[endpoint])
+    config.insert_json5("scouting/delay", "0")
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise TransportError(f"cannot listen on {endpoint}: {exc}; is the port already in "
+                             "use? pass --listen auto") from exc
+
+
+def _let_workers_leave(fleet: _Fleet, told: set[str], timeout: float = 5.0) -> None:
+    """Wait for the workers told the run is over; stop at once those never told.
+
+    A worker the coordinator never heard from (it started after the run was decided) holds no
+    job and would ask a coordinator that is gone until stopped.
+    """
+    deadline = time.monotonic() + timeout
+    for name, process in fleet.children.items():
+        if name.startswith("worker") and fleet.worker_ids.get(name) not in told:
+            process.terminate()
+    for process in fleet.workers():
+        process.join(max(0.0, deadline - time.monotonic()))
+
+
+def _start_children(fleet: _Fleet, args: argparse.Namespace, config: Any,
+                    run_dir: Path) -> list[str]:
+    """Spawn the memo store (with --online) and the workers; returns the workers' memo options."""
     memo_argv: list[str] = []
     if args.online:
         fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")])
         memo_argv = ["--memo", "--move-s", str(args.move_s), "--memo-entry", args.memo_entry,
                      "--journal-dir", str(run_dir / "journals")]
-        _wait_for_memo(endpoint, args.prefix)
-    coordinator = fleet.start("coordinator", _coordinator_argv(args, config))
     for index in range(args.workers):
         worker_id = f"{config.run[:40]}-w{index}"
         own = ["--memo-space", worker_id] if args.online and args.memo_per_worker else []
+        fleet.worker_ids[f"worker-{index}"] = worker_id
         fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
                                         "--id", worker_id, "--batch", str(args.batch),
                                         *memo_argv, *own])
-    progress = _Progress(enabled=not args.quiet)
-    with _session(endpoint) as session:
-        from schemas import Keys, Status
-
-        def show(sample: Any) -> None:
-            progress.show(Status.decode(sample.payload.to_bytes()))
-
-        subscriber = session.declare_subscriber(Keys(args.prefix).progress(config.run), show)
-        workers_failed = False
-        while coordinator.is_alive() and not interrupted.is_set():
-            coordinator.join(0.1)
-            workers_failed = fleet.workers_failed()
-            if workers_failed:
-                coordinator.terminate()  # SIGTERM: the coordinator checkpoints and stops
-                coordinator.join(10)
-        subscriber.undeclare()
-    progress.close()
-    if workers_failed:
-        print(f"\nevofleet up: every worker has exited and some failed; see "
-              f"{run_dir / 'logs'}; continue with `evofleet coordinator --resume {run_dir}`",
-              file=sys.stderr)
-    if interrupted.is_set() or workers_failed or coordinator.exitcode != 0:
-        if coordinator.exitcode not in (0, None, -15):
-            print(f"evofleet up: the coordinator failed (exit {coordinator.exitcode}); see "
-                  f"{run_dir / 'logs' / 'coordinator.log'}", file=sys.stderr)
-        return None
-    summary = json.loads((run_dir / "summary.json").read_text())
-    if args.online:
-        summary["memo"] = _memo_summary(fleet, endpoint, args.prefix)
-        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+    return memo_argv
 
 
-def _wait_for_memo(endpoint: str, prefix: str) -> None:
+class _Watch:
+    """Stops the coordinator (it checkpoints first) once every worker has exited, some failed."""
+
+    def __init__(self, fleet: _Fleet, service: Any) -> None:
+        self.fleet, self.service = fleet, service
+        self.fired = False
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True, name="watch-workers")
+        self._thread.start()
+
+    def _watch(self) -> None:
+        while not self._done.wait(0.1):
+            if self.fleet.workers_failed():
+                self.fired = True
+                self.service.stop()
+                return
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join()
+
+
+def _wait_for_memo(session: Any, prefix: str) -> None:
     from memo_store import wait_for_store
     from schemas import Keys
 
-    with _session(endpoint) as session:
-        wait_for_store(session, Keys(prefix), timeout_s=20.0)
+    wait_for_store(session, Keys(prefix), timeout_s=20.0)
 
 
-def _memo_summary(fleet: _Fleet, endpoint: str, prefix: str) -> dict[str, Any]:
-    """The store's statistics once every worker has handed in its counts."""
+def _memo_summary(session: Any, prefix: str) -> dict[str, Any]:
+    """The store's statistics (once every worker has handed in its counts)."""
     from memo_store import query_stats
     from schemas import Keys
 
-    for name, process in fleet.children.items():
-        if name.startswith("worker"):
-            process.join(30.0)
-    with _session(endpoint) as session:
-        stats = query_stats(session, Keys(prefix))
+    stats = query_stats(session, Keys(prefix))
     return {**stats["totals"], "spaces": stats["spaces"]}
-
-
-def _coordinator_argv(args: argparse.Namespace, config: Any) -> list[str]:
-    argv = ["coordinator", "--quiet", "--run", config.run, "--runs-dir", str(args.runs_dir),
-            "--task", config.task, "--env", config.env, "--seed", str(config.seed)]
-    if args.config:
-        argv += ["--config", args.config]
-    if args.population:
-        argv += ["--population", str(args.population)]
-    if args.max_evaluations:
-        argv += ["--max-evaluations", str(args.max_evaluations)]
-    return argv
-
-
-def _session(endpoint: str) -> Any:
-    from schemas import open_session
-
-    return open_session("client", connect=[endpoint])
 
 
 class _Progress:

@@ -7,7 +7,9 @@ documentation for a client written from scratch is in docs/protocol.md.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from typing import Any, ClassVar
 
 from ._errors import SchemaError
@@ -29,6 +31,8 @@ __all__ = [
 
 MAX_BATCH = 256
 """Most jobs or results in one message."""
+Issued = Callable[[str], "tuple[str, ...] | None"]
+"""Job id -> the program handed out for it (None when not known)."""
 _BIG = 10**12
 _FIT = 1e9
 PRIMITIVE_SETS: dict[str, PrimitiveSet] = {"reaching": REACHING}
@@ -68,8 +72,9 @@ class JobRequest:
     """Job ids the worker could not evaluate (its robot failed): requeue them now (1.1)."""
 
     def encode(self) -> bytes:
-        return pack(self.TYPE, {**asdict(self), "renew": list(self.renew),
-                                "release": list(self.release)})
+        return pack(self.TYPE, {"worker": self.worker, "task": self.task, "space": self.space,
+                                "physical": self.physical, "max_jobs": self.max_jobs,
+                                "renew": list(self.renew), "release": list(self.release)})
 
     @classmethod
     def decode(cls, payload: bytes) -> JobRequest:
@@ -102,6 +107,11 @@ class Job:
 
     @classmethod
     def _decode(cls, value: Any, where: str) -> Job:
+        if type(value) is dict and len(value) == 2:  # the usual shape, checked inline
+            job_id, program = value.get("job_id"), value.get("program")
+            if (type(job_id) is str and len(job_id) <= 128 and type(program) is list
+                    and len(program) <= MAX_PROGRAM_TOKENS):
+                return cls(job_id, _program(program, f"{where}.program"))
         f = Fields(value, where)
         return cls(job_id=f.str("job_id", max_len=128), program=_program(f.list(
             "program", max_len=MAX_PROGRAM_TOKENS), f"{where}.program"))
@@ -132,9 +142,12 @@ class JobBatch:
     """The run is over: stop asking."""
 
     def encode(self) -> bytes:
-        body = {**asdict(self), "jobs": [{"job_id": j.job_id, "program": list(j.program)}
-                                          for j in self.jobs]}
-        return pack(self.TYPE, body)
+        # Built field by field: dataclasses.asdict would deep-copy every token of every job.
+        return pack(self.TYPE, {
+            "run": self.run, "task": self.task, "env": self.env, "world": self.world,
+            "budget": self.budget, "lease_s": self.lease_s,
+            "jobs": [{"job_id": j.job_id, "program": list(j.program)} for j in self.jobs],
+            "retry_s": self.retry_s, "done": self.done})
 
     @classmethod
     def decode(cls, payload: bytes) -> JobBatch:
@@ -171,7 +184,10 @@ class Result:
     """Robot time the evaluation cost, s (0 for the ideal simulator)."""
 
     @classmethod
-    def _decode(cls, value: Any, where: str) -> Result:
+    def _decode(cls, value: Any, where: str, issued: Issued | None = None) -> Result:
+        fast = _plain_result(value, where, issued)
+        if fast is not None:
+            return fast
         f = Fields(value, where)
         return cls(job_id=f.str("job_id", max_len=128),
                    program=_program(f.list("program", max_len=MAX_PROGRAM_TOKENS),
@@ -182,6 +198,37 @@ class Result:
                    solved=f.bool("solved", default=False),
                    eval_s=f.float("eval_s", lo=0.0, hi=_FIT, default=0.0),
                    robot_s=f.float("robot_s", lo=0.0, hi=_FIT, default=0.0))
+
+    def _body(self) -> dict[str, Any]:
+        return {"job_id": self.job_id, "program": list(self.program), "fitness": self.fitness,
+                "distance": self.distance, "moves": self.moves, "solved": self.solved,
+                "eval_s": self.eval_s, "robot_s": self.robot_s}
+
+
+def _plain_result(value: Any, where: str, issued: Issued | None = None) -> Result | None:
+    """The result a well-formed map holds, checked inline (the per-field accessors cost more
+    than the rest of the decoding); None sends anything unusual through the accessors, which
+    accept the same and say what is wrong. A program equal to the one ``issued`` for the job
+    is that one (valid when it was issued) and is not validated again."""
+    if type(value) is not dict:
+        return None
+    get = value.get
+    job_id, program, fitness = get("job_id"), get("program"), get("fitness")
+    distance, moves, solved = get("distance", 0.0), get("moves", 0), get("solved", False)
+    eval_s, robot_s = get("eval_s", 0.0), get("robot_s", 0.0)
+    # Comparisons are False for NaN, so a chained range check also refuses it.
+    if not (type(job_id) is str and len(job_id) <= 128 and type(program) is list
+            and len(program) <= MAX_PROGRAM_TOKENS
+            and type(fitness) is float and -_FIT <= fitness <= _FIT
+            and type(distance) is float and 0.0 <= distance <= _FIT
+            and type(moves) is int and 0 <= moves <= _BIG and type(solved) is bool
+            and type(eval_s) is float and 0.0 <= eval_s <= _FIT
+            and type(robot_s) is float and 0.0 <= robot_s <= _FIT):
+        return None
+    known = issued(job_id) if issued is not None else None
+    if known is None or len(known) != len(program) or tuple(program) != known:
+        known = _program(program, f"{where}.program")
+    return Result(job_id, known, fitness, distance, moves, solved, eval_s, robot_s)
 
 
 @dataclass(frozen=True)
@@ -195,13 +242,16 @@ class ResultBatch:
     """Results (1..256)."""
 
     def encode(self) -> bytes:
-        return pack(self.TYPE, {"worker": self.worker, "results": [
-            {**asdict(r), "program": list(r.program)} for r in self.results]})
+        return pack(self.TYPE, {"worker": self.worker,
+                                "results": [r._body() for r in self.results]})
 
     @classmethod
-    def decode(cls, payload: bytes) -> ResultBatch:
+    def decode(cls, payload: bytes, issued: Issued | None = None) -> ResultBatch:
+        """Decode and validate; ``issued(job_id)`` may give the program handed out for a job
+        (None if unknown): a result that echoes it exactly skips a second validation."""
         f = unpack(payload, cls.TYPE)
-        results = f.each("results", max_len=MAX_BATCH, decode=Result._decode)
+        decode = Result._decode if issued is None else partial(Result._decode, issued=issued)
+        results = f.each("results", max_len=MAX_BATCH, decode=decode)
         if not results:
             raise SchemaError("result_batch: 'results' is empty; send at least one result")
         return cls(worker=f.str("worker", max_len=64, pattern=is_name), results=tuple(results))
@@ -220,7 +270,8 @@ class Ack:
     """Results for unknown jobs or a finished run (recorded, not inserted)."""
 
     def encode(self) -> bytes:
-        return pack(self.TYPE, {k: list(v) for k, v in asdict(self).items()})
+        return pack(self.TYPE, {"accepted": list(self.accepted),
+                                "duplicate": list(self.duplicate), "late": list(self.late)})
 
     @classmethod
     def decode(cls, payload: bytes) -> Ack:

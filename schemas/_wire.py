@@ -83,11 +83,19 @@ def _check_nesting(value: Any, depth: int) -> None:
     if depth > _MAX_NESTING:
         raise SchemaError(f"message nested deeper than {_MAX_NESTING} levels")
     if isinstance(value, dict):
-        for item in value.values():
-            _check_nesting(item, depth + 1)
+        children: Any = value.values()
     elif isinstance(value, list):
-        for item in value:
-            _check_nesting(item, depth + 1)
+        children = value
+    else:
+        return
+    if depth == _MAX_NESTING and children:  # its items would be one level too deep
+        raise SchemaError(f"message nested deeper than {_MAX_NESTING} levels")
+    # Only containers are walked: a program is one array of strings, not one call per token.
+    kinds = set(map(type, children))
+    if dict in kinds or list in kinds:
+        for item in children:
+            if type(item) is dict or type(item) is list:
+                _check_nesting(item, depth + 1)
 
 
 class Fields:

@@ -48,23 +48,29 @@ class Backend(ABC):
 
 
 class SimBackend(Backend):
-    """The ideal simulated arm; one cached geometry per world text."""
+    """The ideal simulated arm; one cached geometry and motion source per world text, so the
+    interpreter's terminals are made once per world, not once per job."""
 
     def __init__(self) -> None:
-        self._geometries: dict[str, ArmGeometry] = {}
+        self._sources: dict[str, GeometrySource] = {}
 
     def geometry(self, batch: JobBatch) -> ArmGeometry:
-        geometry = self._geometries.get(batch.world)
-        if geometry is None:
-            geometry = ArmGeometry(parse_world(batch.world, name=batch.env, path=batch.env))
-            self._geometries[batch.world] = geometry
-        return geometry
+        return self.source(batch).geometry
+
+    def source(self, batch: JobBatch) -> GeometrySource:
+        source = self._sources.get(batch.world)
+        if source is None:
+            world = parse_world(batch.world, name=batch.env, path=batch.env)
+            source = GeometrySource(ArmGeometry(world))
+            self._sources[batch.world] = source
+        return source
 
     def evaluate(self, batch: JobBatch, job: Job) -> Result:
         started = time.perf_counter()
-        geometry = self.geometry(batch)
-        outcome = evaluate(Program.from_tokens(job.program), GeometrySource(geometry),
-                           geometry.world.start, batch.budget)
+        source = self.source(batch)
+        # JobBatch.decode validated the program: no second pass over its tokens.
+        outcome = evaluate(Program(job.program), source, source.geometry.world.start,
+                           batch.budget)
         return Result(job_id=job.job_id, program=job.program, fitness=outcome.fitness,
                       distance=outcome.distance, moves=outcome.moves, solved=outcome.solved,
                       eval_s=time.perf_counter() - started)
@@ -131,7 +137,7 @@ class MemoBackend(Backend):
         started = time.perf_counter()
         bound = self.bind(batch)
         try:
-            outcome = evaluate(Program.from_tokens(job.program), bound.source,
+            outcome = evaluate(Program(job.program), bound.source,
                                bound.robot.world.start, batch.budget)
         except (RobotIOError, VisionError) as exc:
             raise self._failed(bound, job, exc) from exc

@@ -1,9 +1,11 @@
 """The worker loop: ask for jobs, evaluate them, hand the results in until acknowledged.
 
 Everything that must not be lost goes through queries: a job request is answered with a batch
-(possibly empty), a result batch with an acknowledgement. While a batch is being evaluated a
-heartbeat renews its leases, and the worker's liveliness token lets the coordinator requeue its
-jobs quickly should it die.
+(possibly empty), a result batch with an acknowledgement. While a batch is being evaluated the
+next one is asked for (one batch of read-ahead), so the coordinator breeds while the worker
+evaluates and hands in; a heartbeat renews the leases of both, a worker that stops gives the
+read-ahead batch back, and the worker's liveliness token lets the coordinator requeue its jobs
+quickly should it die.
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ class WorkerConfig:
     """After the run is over, stop retrying unacknowledged results after this long, s."""
     record: str | None = None
     """File to append one JSON line per acknowledged result to (job id and verdict)."""
+    read_ahead: bool = True
+    """Ask for the next batch while this one is evaluated (one batch ahead); False: take turns
+    with the coordinator (e.g. a slow physical robot that should not hold a second batch)."""
 
 
 class Worker:
@@ -80,21 +85,48 @@ class Worker:
         self.acknowledged = 0
         self.failed: str | None = None
         """Why the worker stopped on a fatal evaluation failure (None otherwise)."""
+        self._ahead: _ReadAhead | None = None
 
     def run(self) -> int:
         """Serve until stopped or the run is over; returns the number of evaluations."""
         try:
             while not self.stop_event.is_set():
-                batches = self._ask()
+                batches = self._next_batches()
                 if batches is None:
                     self.stop_event.wait(self.config.idle_s)
                     continue
+                if self.config.read_ahead and any(b.jobs for b in batches):
+                    self._ahead = _ReadAhead(self, batches)
                 if not self._work(batches):
                     break
         finally:
+            self._give_back_read_ahead()
             for token in self.tokens.values():
                 token.undeclare()
         return self.evaluated
+
+    def _next_batches(self) -> list[JobBatch] | None:
+        """The read-ahead reply if there is one, else a fresh request's."""
+        ahead, self._ahead = self._ahead, None
+        batches = ahead.result() if ahead is not None else None
+        if batches is None or all(b.done and not b.jobs for b in batches):
+            # Asked while results were in flight: ask again, now that they are handed in,
+            # so that the coordinator knows this worker has nothing left when it says done.
+            batches = self._ask()
+        return batches
+
+    def _give_back_read_ahead(self) -> None:
+        """Release the jobs of a read-ahead batch that will not be evaluated now."""
+        ahead, self._ahead = self._ahead, None
+        for batch in (ahead.result() or []) if ahead is not None else []:
+            if batch.jobs:
+                self._release(batch.run, tuple(job.job_id for job in batch.jobs))
+                log.info("gave back %d read-ahead job(s) of %s", len(batch.jobs), batch.run)
+
+    def held_ahead(self, run: str) -> tuple[str, ...]:
+        """Job ids of ``run`` leased by the read-ahead request (once its reply is in)."""
+        ahead = self._ahead
+        return ahead.job_ids(run) if ahead is not None else ()
 
     def _work(self, batches: list[JobBatch]) -> bool:
         """Evaluate what came; False when it is time to leave."""
@@ -110,10 +142,10 @@ class Worker:
             self.stop_event.wait(pause)
         return True
 
-    def _ask(self) -> list[JobBatch] | None:
+    def _ask(self, renew: tuple[str, ...] = ()) -> list[JobBatch] | None:
         request = JobRequest(worker=self.config.worker_id, task=self.backend.task,
                              space=self.backend.space, physical=self.backend.physical,
-                             max_jobs=self.config.batch)
+                             max_jobs=self.config.batch, renew=renew)
         key = self.keys.jobs(self.config.run or "*")
         batches = []
         for reply in self._get(key, request.encode()):
@@ -169,11 +201,12 @@ class Worker:
         self._get(self.keys.jobs(run), request.encode())
 
     def _hand_in(self, run: str, results: list[Result], received: float) -> None:
-        """Retry until the coordinator acknowledges (or refuses) the results."""
+        """Retry until the coordinator acknowledges (or refuses) the results; a stopping
+        worker still hands in once what it has evaluated."""
         payload = ResultBatch(worker=self.config.worker_id, results=tuple(results)).encode()
         key = self.keys.results(run)
         delay, started = 0.05, time.monotonic()
-        while not self.stop_event.is_set():
+        while True:
             for reply in self._get(key, payload):
                 if reply.ok is not None:
                     self._acknowledged(run, Ack.decode(reply.ok.payload.to_bytes()),
@@ -181,6 +214,10 @@ class Worker:
                     return
                 if _log_error(key, reply) == "bad_request":
                     return  # retrying a refused batch cannot succeed
+            if self.stop_event.is_set():
+                log.warning("stopping with %d result(s) of %s not acknowledged; their leases "
+                            "run out and the jobs are redone", len(results), run)
+                return
             if run in self.done_runs and time.monotonic() - started > self.config.give_up_s:
                 log.warning("run %s is over and %d result(s) were never acknowledged", run,
                             len(results))
@@ -221,9 +258,40 @@ class _Heartbeat:
     def _beat(self) -> None:
         worker = self.worker
         while not self.done.wait(self.batch.lease_s / 3):
+            renew = (*self.pending, *worker.held_ahead(self.batch.run))
             request = JobRequest(worker=worker.config.worker_id, task=worker.backend.task,
-                                 max_jobs=0, renew=tuple(self.pending))
+                                 max_jobs=0, renew=renew)
             worker._get(worker.keys.jobs(self.batch.run), request.encode())
+
+
+class _ReadAhead:
+    """The next job request, sent in the background while ``current`` is evaluated. It also
+    renews the leases of ``current``: the coordinator sees that work is still in flight."""
+
+    def __init__(self, worker: Worker, current: list[JobBatch]) -> None:
+        renew = tuple(job.job_id for batch in current for job in batch.jobs)
+        self._batches: list[JobBatch] | None = None
+        self._arrived = threading.Event()
+        self._thread = threading.Thread(target=self._ask, args=(worker, renew), daemon=True,
+                                        name="read-ahead")
+        self._thread.start()
+
+    def _ask(self, worker: Worker, renew: tuple[str, ...]) -> None:
+        try:
+            self._batches = worker._ask(renew)
+        finally:
+            self._arrived.set()
+
+    def result(self) -> list[JobBatch] | None:
+        """The reply (waits for it: a query always ends, at the latest at its timeout)."""
+        self._thread.join()
+        return self._batches
+
+    def job_ids(self, run: str) -> tuple[str, ...]:
+        if not self._arrived.is_set():
+            return ()
+        return tuple(job.job_id for batch in self._batches or [] if batch.run == run
+                     for job in batch.jobs)
 
 
 def _log_error(key: str, reply: zenoh.Reply) -> str:

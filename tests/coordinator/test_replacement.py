@@ -5,37 +5,47 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator import GPConfig, InverseTournament, Replacement, ReplaceWorst, replacement_for
+from coordinator import (
+    Draws,
+    GPConfig,
+    InverseTournament,
+    Replacement,
+    ReplaceWorst,
+    replacement_for,
+)
 
 
-def _slots(replacement: Replacement, fitnesses: list[float], child: float, draws: int,
-           rng: np.random.Generator) -> list[int]:
-    slots = [replacement.slot(fitnesses, child, rng) for _ in range(draws)]
+def _slots(replacement: Replacement, fitnesses: list[float], child: float, count: int,
+           draws: Draws) -> list[int]:
+    slots = [replacement.slot(fitnesses, child, draws) for _ in range(count)]
     assert None not in slots
     return [s for s in slots if s is not None]
 
 
 def test_replace_worst_takes_the_least_fit_slot() -> None:
     rng = np.random.default_rng(0)
-    assert ReplaceWorst().slot([5.0, 1.0, 3.0], 2.0, rng) == 1
+    draws = Draws(rng)
+    assert ReplaceWorst().slot([5.0, 1.0, 3.0], 2.0, draws) == 1
 
 
 def test_replace_worst_discards_a_child_worse_than_everyone() -> None:
-    assert ReplaceWorst().slot([5.0, 1.0, 3.0], 0.5, np.random.default_rng(0)) is None
+    assert ReplaceWorst().slot([5.0, 1.0, 3.0], 0.5, Draws(np.random.default_rng(0))) is None
 
 
 def test_replace_worst_takes_an_equal_child_and_the_first_of_equal_worsts() -> None:
     rng = np.random.default_rng(0)
-    assert ReplaceWorst().slot([2.0, 1.0, 1.0], 1.0, rng) == 1
+    draws = Draws(rng)
+    assert ReplaceWorst().slot([2.0, 1.0, 1.0], 1.0, draws) == 1
 
 
 def test_replace_worst_keeps_the_population_worst_from_falling() -> None:
     rng = np.random.default_rng(1)
+    draws = Draws(rng)
     fitnesses = list(rng.normal(size=30))
     replacement = ReplaceWorst()
     for child in rng.normal(size=500):
         floor = min(fitnesses)
-        slot = replacement.slot(fitnesses, float(child), rng)
+        slot = replacement.slot(fitnesses, float(child), draws)
         if slot is not None:
             fitnesses[slot] = float(child)
         assert min(fitnesses) >= floor
@@ -43,11 +53,12 @@ def test_replace_worst_keeps_the_population_worst_from_falling() -> None:
 
 def test_inverse_tournament_never_displaces_a_fitter_individual() -> None:
     rng = np.random.default_rng(2)
+    draws = Draws(rng)
     fitnesses = list(rng.normal(size=50))
     replacement = InverseTournament(4)
     slots = []
     for child in rng.normal(size=2000):
-        slot = replacement.slot(fitnesses, float(child), rng)
+        slot = replacement.slot(fitnesses, float(child), draws)
         assert slot is None or fitnesses[slot] <= child
         slots.append(slot)
     assert None in slots
@@ -56,9 +67,10 @@ def test_inverse_tournament_never_displaces_a_fitter_individual() -> None:
 
 def test_inverse_tournament_loser_odds_follow_the_rank() -> None:
     rng = np.random.default_rng(3)
+    draws = Draws(rng)
     n, size = 10, 3
     fitnesses = [float(i) for i in range(n)]  # index = rank from the bottom
-    counts = np.bincount(_slots(InverseTournament(size), fitnesses, 100.0, 8000, rng),
+    counts = np.bincount(_slots(InverseTournament(size), fitnesses, 100.0, 8000, draws),
                          minlength=n)
     expected = [((n - i) ** size - (n - i - 1) ** size) / n**size for i in range(n)]
     assert counts / 8000 == pytest.approx(expected, abs=0.02)
@@ -66,14 +78,16 @@ def test_inverse_tournament_loser_odds_follow_the_rank() -> None:
 
 def test_inverse_tournament_of_one_is_uniform_random_replacement() -> None:
     rng = np.random.default_rng(4)
-    counts = np.bincount(_slots(InverseTournament(1), [1.0] * 5, 1.0, 5000, rng), minlength=5)
+    draws = Draws(rng)
+    counts = np.bincount(_slots(InverseTournament(1), [1.0] * 5, 1.0, 5000, draws), minlength=5)
     assert counts / 5000 == pytest.approx([0.2] * 5, abs=0.03)
 
 
 def test_empty_population_gives_no_slot() -> None:
     rng = np.random.default_rng(0)
-    assert ReplaceWorst().slot([], 1.0, rng) is None
-    assert InverseTournament(3).slot([], 1.0, rng) is None
+    draws = Draws(rng)
+    assert ReplaceWorst().slot([], 1.0, draws) is None
+    assert InverseTournament(3).slot([], 1.0, draws) is None
 
 
 def test_config_names_the_replacement() -> None:

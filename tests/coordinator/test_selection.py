@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator import ConfigError, Tournament
+from coordinator import ConfigError, Draws, Tournament
 
 
 def _frequencies(size: int, fitnesses: list[float], draws: int, seed: int = 3) -> np.ndarray:
-    rng = np.random.default_rng(seed)
+    rng = Draws(np.random.default_rng(seed))
     selection = Tournament(size)
     counts = np.zeros(len(fitnesses))
     for _ in range(draws):
@@ -45,13 +45,13 @@ def test_tie_goes_to_the_first_drawn_so_ties_are_spread_evenly() -> None:
 
 
 def test_larger_tournament_than_population_still_works() -> None:
-    rng = np.random.default_rng(0)
+    rng = Draws(np.random.default_rng(0))
     assert {Tournament(50).select([1.0, 2.0], rng) for _ in range(20)} == {1}
     assert Tournament(3).select([4.0], rng) == 0
 
 
 def test_empty_population_and_bad_size_are_refused() -> None:
     with pytest.raises(ValueError, match="evaluate some first"):
-        Tournament(2).select([], np.random.default_rng(0))
+        Tournament(2).select([], Draws(np.random.default_rng(0)))
     with pytest.raises(ConfigError, match="at least 1"):
         Tournament(0)

@@ -405,3 +405,61 @@ def test_a_job_without_an_id_or_program_is_refused() -> None:
     for key in ("job_id", "program", "fitness"):
         bad = {k: v for k, v in body_of(RESULTS_IN)["results"][0].items() if k != key}
         refuse(RESULTS_IN, f"missing field '{key}'", results=[bad])
+
+
+# --- the encoders write every field -----------------------------------------------------------
+
+
+def _field_names(message: Any) -> list[str]:
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(message)]
+
+
+@pytest.mark.parametrize("message", [
+    JobRequest(worker="w1", task="reaching", space="arm-A", physical=True, max_jobs=5,
+               renew=("r.0.1",), release=("r.0.2",)),
+    JobBatch(run="r", task="reaching", env="A", world="w", budget=40, lease_s=2.5,
+             jobs=(Job("r.0.1", PROGRAM),), retry_s=0.5, done=True),
+    Ack(accepted=("a",), duplicate=("b",), late=("c",)),
+], ids=lambda m: type(m).__name__)
+def test_every_field_travels_under_its_name_in_field_order(message: Any) -> None:
+    body = body_of(message)
+    assert [k for k in body if k not in ("v", "type")] == _field_names(message)
+    assert type(message).decode(message.encode()) == message
+
+
+def test_every_result_field_travels_under_its_name() -> None:
+    result = Result(job_id="r.0.1", program=PROGRAM, fitness=-3.5, distance=12.0, moves=7,
+                    solved=True, eval_s=0.25, robot_s=1.5)
+    body = body_of(ResultBatch(worker="w1", results=(result,)))
+    assert list(body["results"][0]) == _field_names(result)
+    assert ResultBatch.decode(ResultBatch(worker="w1", results=(result,)).encode()).results == \
+        (result,)
+
+
+def test_unknown_keys_of_a_newer_minor_version_change_nothing() -> None:
+    job = {"job_id": "r.0.1", "program": list(PROGRAM)}
+    result = {"job_id": "r.0.1", "program": list(PROGRAM), "fitness": 2.0}
+    batch = {"v": [1, 9], "type": "job_batch", "run": "r", "task": "reaching", "env": "A",
+             "world": "w", "budget": 4, "lease_s": 1.0}
+    plain = JobBatch.decode(encode({**batch, "jobs": [job]}))
+    extended = JobBatch.decode(encode({**batch, "jobs": [{**job, "priority": 3}]}))
+    assert plain == extended
+    hand_in = {"v": [1, 9], "type": "result_batch", "worker": "w"}
+    assert ResultBatch.decode(encode({**hand_in, "results": [result]})) == \
+        ResultBatch.decode(encode({**hand_in, "results": [{**result, "extra": [1, 2]}]}))
+
+
+def test_a_result_echoing_the_issued_program_takes_it_and_any_other_is_validated() -> None:
+    issued = {"r.0.1": PROGRAM}
+    echo = ResultBatch(worker="w", results=(Result("r.0.1", PROGRAM, 1.0),)).encode()
+    decoded = ResultBatch.decode(echo, issued=issued.get)
+    assert decoded.results[0].program is PROGRAM  # the issued tokens, not a second copy
+    changed = {"v": [1, 1], "type": "result_batch", "worker": "w",
+               "results": [{"job_id": "r.0.1", "program": ["IF", "Sp"], "fitness": 1.0}]}
+    with pytest.raises(SchemaError, match=r"results\[0\]\.program"):
+        ResultBatch.decode(encode(changed), issued=issued.get)
+    unknown = {**changed, "results": [{**changed["results"][0], "job_id": "r.0.9"}]}
+    with pytest.raises(SchemaError, match="incomplete"):
+        ResultBatch.decode(encode(unknown), issued=issued.get)

@@ -13,6 +13,7 @@ from schemas import (
     MAX_PROGRAM_DEPTH,
     MAX_PROGRAM_TOKENS,
     REACHING,
+    PrimitiveSet,
     Program,
     ProgramSyntaxError,
     SchemaError,
@@ -318,3 +319,48 @@ def test_arbitrary_token_arrays_validate_or_are_refused_within_the_array(
     else:
         assert program.tokens == tuple(tokens)
         assert Program.from_text(program.to_text()) == program
+
+
+# --- derived tables --------------------------------------------------------------------------
+
+
+def test_depth_and_node_tables_match_the_tree_and_leave_equality_alone() -> None:
+    program = Program.from_text("(IF-AND Closer See Sp (IF-NOT HitPT Ep Em))")
+    assert program.node_depths == (1, 2, 2, 2, 2, 3, 3, 3)
+    assert program.depths() == list(program.node_depths)
+    assert program.function_nodes == (0, 4)
+    assert program.leaf_nodes == (1, 2, 3, 5, 6, 7)
+    twin = Program(program.tokens)
+    assert twin == program and hash(twin) == hash(program)
+
+
+def test_the_depth_limit_holds_for_short_programs_of_unary_functions() -> None:
+    unary = PrimitiveSet("unary", {"N": 1, "B": 2}, ("x",))
+    deepest = ["N"] * (MAX_PROGRAM_DEPTH - 1) + ["x"]
+    assert Program.from_tokens(deepest, unary).depth == MAX_PROGRAM_DEPTH
+    with pytest.raises(ProgramSyntaxError) as caught:
+        Program.from_tokens(["N", *deepest], unary)
+    assert caught.value.position == MAX_PROGRAM_DEPTH
+    assert "deeper" in caught.value.reason
+
+
+def test_a_spliced_child_is_the_replaced_tree_with_its_own_depth_table() -> None:
+    rng = np.random.default_rng(8)
+    programs = [Program.from_text(text) for text in (
+        "(IF-AND Closer See Sp (IF-NOT HitPT Ep Em))", "(IF See (IF-OR HitPT HitNT Sp Sm) Wm)",
+        "Sp", "(IF-NOT (IF Closer Sp (IF See Ep Em)) Wp Wm)")]
+    for _ in range(300):
+        receiver, donor = (programs[int(i)] for i in rng.integers(len(programs), size=2))
+        start, donor_start = int(rng.integers(len(receiver))), int(rng.integers(len(donor)))
+        child = receiver.splice(start, donor, donor_start)
+        subtree = donor.tokens[donor_start:donor.subtree_end(donor_start)]
+        assert child == receiver.replace_subtree(start, subtree)
+        assert child.node_depths == Program(child.tokens).node_depths
+        if len(child) < 60:  # children become receivers and donors too
+            programs.append(child)
+
+
+def test_a_subtree_of_another_primitive_set_is_refused() -> None:
+    other = PrimitiveSet("other", {"N": 1}, ("x",))
+    with pytest.raises(ValueError, match="cannot splice"):
+        Program.from_text("(IF Sp Sm Ep)").splice(1, Program.from_tokens(["x"], other))
