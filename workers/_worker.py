@@ -173,7 +173,8 @@ class Worker:
         pending = {job.job_id for job in batch.jobs}
         results: list[Result] = []
         failure: EvaluationFailed | None = None
-        with _Heartbeat(self, batch, pending):
+        # an evaluated job stays leased to this worker until its result is handed in
+        with _Heartbeat(self, batch) as heartbeat:
             for job in batch.jobs:
                 if self.stop_event.is_set():
                     break
@@ -184,8 +185,9 @@ class Worker:
                     break
                 pending.discard(job.job_id)
                 self.evaluated += 1
-        if results:
-            self._hand_in(batch.run, results, received)
+            heartbeat.hold(tuple(r.job_id for r in results))
+            if results:
+                self._hand_in(batch.run, results, received)
         if pending:
             self._release(batch.run, tuple(sorted(pending)))
         if failure is not None:
@@ -240,12 +242,19 @@ class Worker:
 
 
 class _Heartbeat:
-    """Renews the leases of a batch every third of its lease while it is evaluated."""
+    """Renews the leases of a batch every third of its lease while it is evaluated and handed
+    in, and those of the read-ahead batch."""
 
-    def __init__(self, worker: Worker, batch: JobBatch, pending: set[str]) -> None:
-        self.worker, self.batch, self.pending = worker, batch, pending
+    def __init__(self, worker: Worker, batch: JobBatch) -> None:
+        self.worker, self.batch = worker, batch
+        self.held: tuple[str, ...] = tuple(job.job_id for job in batch.jobs)
+        """Job ids still leased to this worker (replaced whole: the beat thread reads it)."""
         self.done = threading.Event()
         self.thread = threading.Thread(target=self._beat, daemon=True)
+
+    def hold(self, job_ids: tuple[str, ...]) -> None:
+        """From now on renew only ``job_ids`` (the rest were given up)."""
+        self.held = job_ids
 
     def __enter__(self) -> _Heartbeat:
         if self.batch.lease_s > 0:
@@ -258,7 +267,7 @@ class _Heartbeat:
     def _beat(self) -> None:
         worker = self.worker
         while not self.done.wait(self.batch.lease_s / 3):
-            renew = (*self.pending, *worker.held_ahead(self.batch.run))
+            renew = (*self.held, *worker.held_ahead(self.batch.run))
             request = JobRequest(worker=worker.config.worker_id, task=worker.backend.task,
                                  max_jobs=0, renew=renew)
             worker._get(worker.keys.jobs(self.batch.run), request.encode())

@@ -61,7 +61,7 @@ class Fleet:
 
 @pytest.fixture
 def sessions(tmp_path: Path) -> Iterator[tuple[Fleet, Any, Any]]:
-    fleet = Fleet(tmp_path, lease_s=0.6, budget=10_000)
+    fleet = Fleet(tmp_path, lease_s=1.5, budget=10_000)
     with open_session("router", listen=[fleet.endpoint]), \
             open_session("client", connect=[fleet.endpoint]) as coordinator_session, \
             open_session("client", connect=[fleet.endpoint]) as worker_session:
@@ -80,12 +80,12 @@ def test_next_batch_is_leased_and_renewed_while_one_is_evaluated(
         sessions: tuple[Fleet, Any, Any]) -> None:
     fleet, coordinator_session, worker_session = sessions
     service = fleet.serve(coordinator_session)
-    # 4 jobs of 0.2 s: a batch takes 0.8 s, longer than the 0.6 s lease, and the read-ahead
+    # 4 jobs of 0.5 s: a batch takes 2 s, longer than the 1.5 s lease, and the read-ahead
     # batch waits as long again; only the heartbeat keeps both leased.
-    backend = SlowBackend(0.2, service)
+    backend = SlowBackend(0.5, service)
     worker, thread = _start_worker(worker_session, backend, batch=4)
     assert backend.started.wait(20)
-    time.sleep(2.5)
+    time.sleep(5.0)
     with service._lock:
         expired = service.ledger.requeued
     worker.stop_event.set()
