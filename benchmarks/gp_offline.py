@@ -103,6 +103,10 @@ def _override(item: str) -> tuple[str, Any]:
     kind = str(types[name])
     if text.lower() == "none":
         return name, None
+    if "bool" in kind:
+        if text.lower() not in ("true", "false"):
+            raise SystemExit(f"--set {item!r}: give {name}=true or {name}=false")
+        return name, text.lower() == "true"
     if "float" in kind:
         return name, float(text)
     if "int" in kind:

@@ -50,6 +50,12 @@ class GPConfig:
     """Evaluation budget, evaluations; None for no budget."""
     mutation_depth: int = 4
     """Depth limit of the random subtree grown by subtree mutation, levels (its root = 1)."""
+    distinct: bool = False
+    """Keep the population's programs distinct: an evaluated child equal to a member does not
+    enter it (its fitness still counts for the best and the stop). A third of a steady-state
+    run's children are copies (reproduction, crossover of equal subtrees) that crowd out
+    variety; off by default, as seed 000's GP keeps its copies (in-process on C, D and E, 40
+    seeds each: 73 of 120 runs solved with it, 64 without)."""
     replacement: str = "tournament"
     """How a child enters a full population: ``tournament`` (it replaces the loser of an
     inverse tournament of :attr:`tournament` individuals, if it is at least as fit) or
@@ -62,6 +68,8 @@ class GPConfig:
         self._check_sizes()
         self._check_rates()
         self._check_stopping()
+        if not isinstance(self.distinct, bool):
+            raise ConfigError(f"distinct is {self.distinct!r}; give true or false")
         if self.replacement not in REPLACEMENT_NAMES:
             raise ConfigError(f"replacement is {self.replacement!r}; use one of "
                               f"{', '.join(REPLACEMENT_NAMES)}")

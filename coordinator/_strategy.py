@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -119,6 +119,8 @@ class SteadyState(Strategy):
         self._handed_out: dict[tuple[str, ...], Program] = {}
         self._programs: list[Program] = []
         self._fitnesses: list[float] = []
+        self._members: Counter[tuple[str, ...]] = Counter()
+        """How many individuals of the population hold each program."""
         self._evaluations = 0
         self._improved_at = 0
         self._best: tuple[Program, float] | None = None
@@ -158,14 +160,27 @@ class SteadyState(Strategy):
             self._best = (program, fitness)
             self._improved_at = self._evaluations
             self._history.append((self._evaluations, fitness))
+        if self.config.distinct and program.tokens in self._members:
+            return
         if len(self._programs) < self.config.population:
-            self._programs.append(program)
-            self._fitnesses.append(fitness)
+            self._insert(len(self._programs), program, fitness)
             return
         slot = self._replacement.slot(self._fitnesses, fitness, self._draws)
         if slot is not None:
+            self._insert(slot, program, fitness)
+
+    def _insert(self, slot: int, program: Program, fitness: float) -> None:
+        if slot == len(self._programs):
+            self._programs.append(program)
+            self._fitnesses.append(fitness)
+        else:
+            leaving = self._programs[slot].tokens
+            self._members[leaving] -= 1
+            if not self._members[leaving]:
+                del self._members[leaving]
             self._programs[slot] = program
             self._fitnesses[slot] = fitness
+        self._members[program.tokens] += 1
 
     # -- progress -----------------------------------------------------------------------------
 
@@ -263,6 +278,7 @@ class SteadyState(Strategy):
         # Version 1 drew nothing ahead; its runs continue with fresh blocks of draws.
         strategy._draws = Draws(strategy._rng, _uniforms(state.get("draws", [])))
         strategy._programs, strategy._fitnesses = programs, fitnesses
+        strategy._members = Counter(p.tokens for p in programs)
         strategy._queue.extend(_program(tokens, pset) for tokens in state["queue"])
         strategy._evaluations = _count(state["evaluations"])
         strategy._improved_at = _count(state["improved_at"])

@@ -86,6 +86,48 @@ def test_population_fills_by_appending_then_stays_full() -> None:
     assert strategy.generations == pytest.approx(220 / SMALL.population)
 
 
+DISTINCT = GPConfig(population=30, stagnation_generations=math.inf, distinct=True)
+
+
+def test_the_population_keeps_its_programs_distinct() -> None:
+    strategy = SteadyState(DISTINCT, seed=5)
+    driver = _Driver(seed=5)
+    driver.run(strategy, 40 * DISTINCT.population)
+    programs = [p.tokens for p, _ in strategy.population]
+    assert len(set(programs)) == len(programs) == DISTINCT.population
+    assert any(driver.asked.count(t) > 1 for t in set(driver.asked))  # copies were bred
+
+
+def test_a_copy_of_a_member_still_counts_for_the_best_and_the_budget() -> None:
+    strategy = SteadyState(GPConfig(population=2, stagnation_generations=math.inf,
+                                    distinct=True), seed=1)
+    first, second = strategy.ask(), strategy.ask()
+    assert first is not None and second is not None
+    strategy.tell(first, 1.0)
+    strategy.tell(second, 2.0)
+    strategy.tell(first, 5.0)  # a noisy robot scored the same program higher this time
+    assert strategy.evaluations == 3 and strategy.best == (first, 5.0)
+    assert sorted(f for _, f in strategy.population) == [1.0, 2.0]  # no second copy
+
+
+def test_copies_fill_the_population_by_default_as_in_seed_000() -> None:
+    strategy = SteadyState(SMALL, seed=5)
+    _Driver(seed=5).run(strategy, 40 * SMALL.population)
+    programs = [p.tokens for p, _ in strategy.population]
+    assert len(set(programs)) < len(programs)
+
+
+def test_resuming_keeps_the_population_distinct() -> None:
+    strategy = SteadyState(DISTINCT, seed=6)
+    driver = _Driver(seed=6)
+    driver.run(strategy, 5 * DISTINCT.population)
+    resumed = SteadyState.from_state(_through_msgpack(strategy.state()), DISTINCT)
+    member, fitness = resumed.population[0]
+    resumed.tell(member, fitness + 100.0)
+    programs = [p.tokens for p, _ in resumed.population]
+    assert len(set(programs)) == len(programs)
+
+
 def test_evolution_improves_the_population() -> None:
     strategy = SteadyState(SMALL, seed=3)
     driver = _Driver(seed=3)
@@ -247,6 +289,7 @@ def test_resuming_a_bad_state_says_what_is_wrong() -> None:
     ({"stagnation_generations": 0}, "positive"),
     ({"max_evaluations": 0}, "max_evaluations"),
     ({"target_fitness": float("nan")}, "finite"),
+    ({"distinct": "yes"}, "true or false"),
 ])
 def test_config_refuses_nonsense_and_says_the_fix(changes: dict, fix: str) -> None:
     with pytest.raises(ConfigError, match=fix):
@@ -258,6 +301,7 @@ def test_default_config_is_seed_table_3() -> None:
     assert (config.population, config.init_depth, config.tournament) == (200, 4, 7)
     assert (config.crossover, config.reproduction, config.mutation) == (0.8, 0.1, 0.1)
     assert (config.target_fitness, config.stagnation_generations) == (1000.0, 10.0)
+    assert not config.distinct  # seed 000's population keeps copies
 
 
 WORLD = """format 1
