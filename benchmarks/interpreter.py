@@ -10,8 +10,16 @@ the least of alternating rounds, so other work on the machine changes them littl
   as in a GP loop; each evaluation compiles the tree and runs it.
 * ``text``: each evaluation also parses the seed's text form.
 
+``--programs evolved`` times the programs a GP run evaluates once it is under way instead of
+random ones: for each environment, three steady-state runs (seeds 1, 2, 3, the project's
+GPConfig, 20,000 evaluations at most, evaluated in process as in ``gp_offline.py``) are made
+first, and the programs each asks in the second half of its course, without repeats (a worker
+answers a repeat from the outcomes it keeps, DEAP does not evaluate an unchanged copy), are the
+set. The set follows from the seeds alone.
+
     python benchmarks/interpreter.py --json
     python benchmarks/interpreter.py --programs 5000 --repeats 5 --profile ours
+    python benchmarks/interpreter.py --envs B C E --programs evolved --json
 """
 
 from __future__ import annotations
@@ -40,11 +48,37 @@ from _common import (
 )
 from deap import gp
 
+from coordinator import GPConfig, SteadyState
 from robot_agents import ArmGeometry, World
 from schemas import Program
 from workers import GeometrySource, evaluate
 
 Workload = Callable[[], int]
+EVOLVED_SEEDS = (1, 2, 3)
+"""Seeds of the steady-state runs whose programs make the ``evolved`` set."""
+EVOLVED_MAX_EVALUATIONS = 20_000
+
+
+def evolved_texts(world: World, seeds: tuple[int, ...] = EVOLVED_SEEDS) -> list[str]:
+    """Programs asked in the second half of steady-state runs on ``world``, each run's once."""
+    texts: list[str] = []
+    for seed in seeds:
+        source = GeometrySource(ArmGeometry(world))  # not the timed geometry: its cache is cold
+        strategy = SteadyState(GPConfig(max_evaluations=EVOLVED_MAX_EVALUATIONS), seed)
+        asked: list[str] = []
+        while strategy.stop_reason() is None:
+            program = strategy.ask()
+            if program is None:
+                raise RuntimeError("strategy had nothing to hand out")
+            asked.append(program.to_text())
+            strategy.tell(program, evaluate(program, source, world.start, world.steps).fitness)
+        texts.extend(dict.fromkeys(asked[len(asked) // 2:]))
+    return texts
+
+
+def program_set(world: World, programs: str, seed: int) -> list[str]:
+    """The texts of ``--programs``: a count of random programs, or ``evolved``."""
+    return evolved_texts(world) if programs == "evolved" else program_texts(int(programs), 4, seed)
 
 
 def ours_parsed(programs: list[Program], geometry: ArmGeometry) -> Workload:
@@ -98,21 +132,25 @@ def check_agreement(texts: list[str], geometry: ArmGeometry) -> int:
     return total
 
 
-def measure(world: World, count: int, repeats: int, seed: int) -> list[dict[str, Any]]:
-    texts = program_texts(count, 4, seed)
+def measure(world: World, programs: str, repeats: int, seed: int) -> list[dict[str, Any]]:
+    texts = program_set(world, programs, seed)
+    kind = "evolved" if programs == "evolved" else "random"
+    count = len(texts)
+    tokens = sum(len(Program.from_text(t).tokens) for t in texts) / count
     geometry = ArmGeometry(world)
     peer_deap.install(geometry, world.steps)
     moves = check_agreement(texts, geometry)  # also the warm-up pass of the shared cache
-    programs = [Program.from_text(t) for t in texts]
+    parsed = [Program.from_text(t) for t in texts]
     deap_texts = [peer_deap.to_deap(t) for t in texts]
     trees = [gp.PrimitiveTree.from_string(t, peer_deap.pset()) for t in deap_texts]
     records = []
-    for mode, ours, theirs in (("parsed", ours_parsed(programs, geometry), deap_parsed(trees)),
+    for mode, ours, theirs in (("parsed", ours_parsed(parsed, geometry), deap_parsed(trees)),
                                ("text", ours_text(texts, geometry), deap_text(deap_texts))):
         ours_t, theirs_t = _alternate(ours, theirs, repeats)
         records.append(rounded({
-            "benchmark": "interpreter", "mode": mode, "env": world.name, "programs": count,
-            "moves": moves, "repeats": repeats,
+            "benchmark": "interpreter", "mode": mode, "env": world.name,
+            "program_set": kind, "programs": count,
+            "tokens_per_program": tokens, "moves": moves, "repeats": repeats,
             "evofleet_evals_per_s": count / ours_t, "deap_evals_per_s": count / theirs_t,
             "evofleet_us_per_eval": 1e6 * ours_t / count,
             "deap_us_per_eval": 1e6 * theirs_t / count,
@@ -130,8 +168,8 @@ def _alternate(ours: Workload, theirs: Workload, repeats: int) -> tuple[float, f
     return best_ours, best_theirs
 
 
-def profile(world: World, count: int, seed: int, side: str, top: int) -> None:
-    texts = program_texts(count, 4, seed)
+def profile(world: World, programs: str, seed: int, side: str, top: int) -> None:
+    texts = program_set(world, programs, seed)
     geometry = ArmGeometry(world)
     peer_deap.install(geometry, world.steps)
     check_agreement(texts, geometry)
@@ -148,7 +186,8 @@ def profile(world: World, count: int, seed: int, side: str, top: int) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_common_options(parser)
-    parser.add_argument("--programs", type=int, default=1000, help="programs (default 1000)")
+    parser.add_argument("--programs", type=_program_count, default="1000",
+                        help="random programs (default 1000), or 'evolved'")
     parser.add_argument("--repeats", type=int, default=5, help="timed rounds per side")
     parser.add_argument("--seed", type=int, default=2026, help="seed of the program set")
     parser.add_argument("--profile", choices=["ours", "deap"],
@@ -171,6 +210,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _program_count(text: str) -> str:
+    if text != "evolved" and not (text.isdigit() and int(text) > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a count of programs or 'evolved'")
+    return text
+
+
 def plot(records: list[dict[str, Any]]) -> None:
     def draw(axes: Any) -> None:
         envs = [r["env"] for r in records]
@@ -188,7 +233,10 @@ def plot(records: list[dict[str, Any]]) -> None:
         axes.set_ylim(top=1.3 * max(r["evofleet_evals_per_s"] for r in records))
         axes.legend(fontsize=8, ncol=2, loc="upper left")
 
-    save_plot("interpreter", draw, "Interpreter, 1000 grow-4 programs, warm memo")
+    title = ("Interpreter, evolved programs, warm memo" if records[0]["program_set"] == "evolved"
+             else f"Interpreter, {records[0]['programs']} grow-4 programs, warm memo")
+    save_plot("interpreter" if records[0]["program_set"] == "random" else "interpreter_evolved",
+              draw, title)
 
 
 if __name__ == "__main__":

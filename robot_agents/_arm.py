@@ -85,6 +85,7 @@ class ArmGeometry:
         self._probe_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self._probe = pymunk.Segment(self._probe_body, (0, 0), (1, 0), LINK_RADIUS)
         self._cache: dict[int, ArmObservation] = {}
+        self._moves: dict[tuple[int, int], list[ArmObservation | bool | None]] = {}
 
     def points(self, config: Sequence[int]) -> tuple[tuple[float, float], ...]:
         """The four mark positions of ``config``, px."""
@@ -141,6 +142,35 @@ class ArmGeometry:
         call of ``observe`` and no index to compute.
         """
         return self._cache.get
+
+    def move_table(self, joint: int, delta: int) -> list[ArmObservation | bool | None]:
+        """What one servo step of ``joint`` by ``delta`` (+1 or -1) meets, by the
+        :func:`config_index` of the configuration it starts from.
+
+        An entry is the observation after the step when the arm ends free, True when it hits
+        there, False when the joint is at the end of its range, and None until
+        :meth:`learn_move` has filled it in. An interpreter that keeps the index of its
+        configuration makes a known step with one list read: no call, no index arithmetic,
+        no range test. One list of 60**3 entries per motor command and geometry (1.7 MB each
+        on 64-bit CPython), made on first use and shared by every reader.
+        """
+        table = self._moves.get((joint, delta))
+        if table is None:
+            table = self._moves[(joint, delta)] = [None] * N ** 3
+        return table
+
+    def learn_move(self, joint: int, delta: int, index: int) -> ArmObservation | bool:
+        """Fill in (and return) the entry ``index`` of :meth:`move_table`."""
+        place = N ** (2 - joint)
+        entry: ArmObservation | bool = False
+        if index // place % N != (N - 1 if delta > 0 else 0):
+            neighbour = index + delta * place
+            obs = self._cache.get(neighbour)
+            if obs is None:
+                obs = self._observe_new(neighbour, index_config(neighbour))
+            entry = True if obs.hit else obs
+        self.move_table(joint, delta)[index] = entry
+        return entry
 
     def observe(self, config: Sequence[int]) -> ArmObservation:
         """The ideal camera's observation at ``config`` (cached)."""

@@ -17,12 +17,19 @@ in a cycle until the budget ends, so the remaining whole cycles are counted with
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from typing import Protocol
 
-from robot_agents import POSITIONS_PER_JOINT, ArmGeometry, ArmObservation, Config, config_index
+from robot_agents import (
+    POSITIONS_PER_JOINT,
+    ArmGeometry,
+    ArmObservation,
+    Config,
+    config_index,
+    index_config,
+)
 from schemas import Program
 
 __all__ = [
@@ -64,7 +71,6 @@ class GeometrySource:
         self.observe = geometry.observe
         # The fast path's terminals, made on first use, and the observe they were made for.
         self._runner: tuple[_Runner, Callable[[Config], ArmObservation]] | None = None
-        self._lookup = geometry.cache_lookup()
         self._in_use = threading.Lock()
 
     def begin(self, start: Config) -> ArmObservation:
@@ -90,12 +96,8 @@ class GeometrySource:
         # The cache may be read directly only while observations are the geometry's own.
         own = self.observe == self.geometry.observe and \
             type(self.geometry).observe is ArmGeometry.observe
-        return _geometry_runner(self.observe, self._lookup if own else _unknown)
-
-
-def _unknown(key: int) -> None:
-    """A look-up that knows nothing: every observation goes through ``observe``."""
-    del key
+        moves = _own_moves(self.geometry) if own else _observed_moves(self.observe)
+        return _geometry_runner(self.observe, moves)
 
 
 class _Finished(Exception):
@@ -166,40 +168,35 @@ class ArmBody:
         }
 
 
-def _if(c: Node, a: Node, b: Node) -> Node:
-    return lambda: a() if c() else b()
-
-
-def _if_and(c1: Node, c2: Node, a: Node, b: Node) -> Node:
-    return lambda: a() if (c1() and c2()) else b()
-
-
-def _if_or(c1: Node, c2: Node, a: Node, b: Node) -> Node:
-    return lambda: a() if (c1() or c2()) else b()
-
-
-def _if_not(c: Node, a: Node, b: Node) -> Node:
-    return lambda: b() if c() else a()
-
-
-# Builder and arity of each function of Table 2.
-_FUNCTIONS: dict[str, tuple[Callable[..., Node], int]] = {
-    "IF": (_if, 3), "IF-AND": (_if_and, 4), "IF-OR": (_if_or, 4), "IF-NOT": (_if_not, 3),
-}
-
-
 def compile_program(program: Program, terminals: dict[str, Node]) -> Node:
-    """Turn prefix tokens into one closure, built right to left with a stack."""
+    """Turn prefix tokens into one closure, built right to left with a stack.
+
+    A function node of Table 2 is a lambda whose children are its default arguments: made
+    inline, with no call of a factory, and its children read as locals when it runs. The top
+    of the stack is the first argument (arguments are evaluated left to right).
+    """
     stack: list[Node] = []
     push, pop = stack.append, stack.pop
     for token in reversed(program.tokens):
-        function = _FUNCTIONS.get(token)
-        if function is None:
-            push(terminals[token])
-        elif function[1] == 3:
-            push(function[0](pop(), pop(), pop()))  # arguments are evaluated left to right
+        node = terminals.get(token)
+        if node is not None:
+            push(node)
+        elif token == "IF" or token == "IF-NOT":
+            c, a, b = pop(), pop(), pop()
+            if token == "IF":
+                push(lambda c=c, a=a, b=b: a() if c() else b())  # type: ignore[misc]
+            else:
+                push(lambda c=c, a=a, b=b: b() if c() else a())  # type: ignore[misc]
+        elif token == "IF-AND" or token == "IF-OR":
+            c1, c2, a, b = pop(), pop(), pop(), pop()
+            if token == "IF-AND":
+                push(lambda c1=c1, c2=c2, a=a, b=b:  # type: ignore[misc]
+                     a() if (c1() and c2()) else b())
+            else:
+                push(lambda c1=c1, c2=c2, a=a, b=b:  # type: ignore[misc]
+                     a() if (c1() or c2()) else b())
         else:
-            push(function[0](pop(), pop(), pop(), pop()))
+            raise KeyError(f"{token!r} is neither a terminal given nor a function of Table 2")
     return stack[0]
 
 
@@ -239,7 +236,7 @@ def evaluate(program: Program, source: MotionSource, start: Config, budget: int,
     return _outcome(body.distance, body.steps, body.config)
 
 
-def _outcome(distance: float, steps: int, config: list[int]) -> Evaluation:
+def _outcome(distance: float, steps: int, config: Sequence[int]) -> Evaluation:
     return Evaluation(fitness=fitness_of(distance), distance=distance, moves=steps,
                       solved=distance <= SUCCESS_PX, final=(config[0], config[1], config[2]))
 
@@ -252,22 +249,61 @@ def _is_plain_geometry(source: MotionSource) -> bool:
 
 
 _Runner = Callable[[Program, Config, int, "list[Config] | None"], Evaluation]
+_Entry = ArmObservation | bool | None
+_Moves = Callable[[int, int], tuple[Sequence[_Entry], Callable[[int], "ArmObservation | bool"]]]
+"""The move table of a motor command (joint, delta) and what fills in one of its entries."""
 
 
-def _geometry_runner(observe: Callable[[Config], ArmObservation],
-                     lookup: Callable[[int], ArmObservation | None]) -> _Runner:
+def _own_moves(geometry: ArmGeometry) -> _Moves:
+    """The geometry's shared move tables: only while observations are the geometry's own."""
+    return lambda joint, delta: (geometry.move_table(joint, delta),
+                                 partial(geometry.learn_move, joint, delta))
+
+
+def _observed_moves(observe: Callable[[Config], ArmObservation]) -> _Moves:
+    """Move tables that keep nothing: every step goes through ``observe``."""
+
+    def moves(joint: int, delta: int) -> tuple[Sequence[_Entry],
+                                               Callable[[int], ArmObservation | bool]]:
+        limit = POSITIONS_PER_JOINT - 1 if delta > 0 else 0
+
+        def learn(index: int) -> ArmObservation | bool:
+            config = list(index_config(index))
+            if config[joint] == limit:
+                return False
+            config[joint] += delta
+            seen = observe(config)  # type: ignore[arg-type]
+            return True if seen.hit else seen
+
+        return _NothingKnown(), learn
+
+    return moves
+
+
+class _NothingKnown(Sequence[_Entry]):
+    """A move table with every entry unknown."""
+
+    def __getitem__(self, index: int) -> None:  # type: ignore[override]
+        return None
+
+    def __len__(self) -> int:
+        return POSITIONS_PER_JOINT ** 3
+
+
+def _geometry_runner(observe: Callable[[Config], ArmObservation], moves: _Moves) -> _Runner:
     """:func:`evaluate` on the ideal simulator: the same outcome, computed faster.
 
     The state of the arm lives in this frame's closure variables, which the terminals read and
-    write without attribute look-ups (``config`` is one list changed in place, ``key`` its
-    :func:`robot_agents.config_index`, moved by the joint's stride, so that a configuration
-    seen before is one ``lookup`` away); the terminals are made once and every evaluation
-    resets the state. Unless a trace is wanted, a pass that starts in the state of a recent
-    pass (nearly every cycle a random program falls into is only a pass or two long) ends the
+    write without attribute look-ups: ``key`` is the configuration's
+    :func:`robot_agents.config_index`, and a motor command is one read of its joint's move
+    table (:meth:`robot_agents.ArmGeometry.move_table`) at ``key``, so a step made before (by
+    any evaluation on the geometry) costs no call, no range test and no index arithmetic. The
+    terminals are made once and every
+    evaluation resets the state. Unless a trace is wanted, a pass that starts in the state of
+    a recent pass (nearly every cycle a program falls into is only a pass or two long) ends the
     simulation of whole cycles: they are counted, not run.
     """
     obs: ArmObservation
-    config: list[int] = []
     key = 0
     distance = 0.0
     steps = budget = 0
@@ -275,7 +311,7 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation],
     record: Callable[[Config], None] | None = None
 
     def motor_for(joint: int, delta: int) -> Node:
-        edge = POSITIONS_PER_JOINT - 1 if delta > 0 else 0  # no move past this position
+        table, learn = moves(joint, delta)
         clockwise = delta > 0
         stride = delta * POSITIONS_PER_JOINT ** (2 - joint)
 
@@ -284,32 +320,27 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation],
             if steps >= budget or distance <= SUCCESS_PX:
                 raise _Finished
             steps += 1
-            position = config[joint]
-            hit = False
-            if position != edge:
-                config[joint] = position + delta
-                seen = lookup(key + stride)
-                if seen is None:
-                    seen = observe(config)  # type: ignore[arg-type]
-                if not seen.hit:
-                    key += stride
-                    if clockwise:
-                        hit_plus = False
-                    else:
-                        hit_minus = False
-                    now = seen.distance
-                    closer, farther = now < distance, now > distance
-                    distance, obs = now, seen
-                    if record is not None:
-                        record(seen.config)
-                    return True
-                config[joint], hit = position, True
+            seen = table[key]
+            if seen is None:
+                seen = learn(key)
+            if seen is True or seen is False:  # a hit, or the end of the joint's range
+                if clockwise:
+                    hit_plus = seen
+                else:
+                    hit_minus = seen
+                closer = farther = False
+                return False
+            key += stride
             if clockwise:
-                hit_plus = hit
+                hit_plus = False
             else:
-                hit_minus = hit
-            closer = farther = False
-            return False
+                hit_minus = False
+            now = seen.distance
+            closer, farther = now < distance, now > distance
+            distance, obs = now, seen
+            if record is not None:
+                record(seen.config)
+            return True
 
         return motor
 
@@ -323,11 +354,10 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation],
 
     def run(program: Program, start: Config, budget_: int,
             trace: list[Config] | None) -> Evaluation:
-        nonlocal obs, config, key, distance, steps, budget, closer, farther, hit_plus, hit_minus
+        nonlocal obs, key, distance, steps, budget, closer, farther, hit_plus, hit_minus
         nonlocal record
         root = compile_program(program, terminals)
         obs = observe(start)
-        config[:] = start
         key = config_index(start)
         distance, steps, budget = obs.distance, 0, budget_
         closer = farther = hit_plus = hit_minus = False
@@ -335,7 +365,8 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation],
         # The pass-start states (the configuration's index and the four flags: all that a
         # later pass depends on) of the last three checks and the steps taken before each, the
         # most recent first. Every second pass is checked: half the cost, and a cycle is still
-        # found at most two passes late (periods of 1, 2, 3, 4 and 6 passes).
+        # found at most two passes late (periods of 1, 2, 3, 4 and 6 passes; longer ones are
+        # rare, and a check that finds them costs more than it saves).
         s1 = s2 = s3 = None
         t1 = t2 = t3 = 0
         watch = trace is None
@@ -360,6 +391,6 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation],
                     break
         except _Finished:
             pass
-        return _outcome(distance, steps, config)
+        return _outcome(distance, steps, index_config(key))
 
     return run

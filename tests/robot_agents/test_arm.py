@@ -148,6 +148,58 @@ def test_collision_queries_survive_garbage_collection() -> None:
     assert geometry.segment_hits((150.0, 200.0), (250.0, 200.0))
 
 
+# --- move tables ---------------------------------------------------------------------------
+
+MOTORS = [(joint, delta) for joint in range(3) for delta in (1, -1)]
+
+
+@pytest.mark.parametrize(("joint", "delta"), MOTORS)
+def test_learn_move_fills_in_what_the_step_meets(joint: int, delta: int) -> None:
+    geometry = ArmGeometry(world("150 120 170 140"))
+    table = geometry.move_table(joint, delta)
+    assert len(table) == POSITIONS_PER_JOINT ** 3
+    limit = POSITIONS_PER_JOINT - 1 if delta > 0 else 0
+    rng = np.random.default_rng(joint * 2 + (delta > 0))
+    met = {"limit": 0, "hit": 0, "free": 0}
+    for config in rng.integers(0, POSITIONS_PER_JOINT, size=(600, 3)):
+        start = (int(config[0]), int(config[1]), int(config[2]))
+        index = config_index(start)
+        if table[index] is not None:  # drawn twice
+            continue
+        entry = geometry.learn_move(joint, delta, index)
+        assert table[index] is entry
+        if start[joint] == limit:
+            assert entry is False
+            met["limit"] += 1
+            continue
+        neighbour = list(start)
+        neighbour[joint] += delta
+        observed = geometry.observe(neighbour)
+        if observed.hit:
+            assert entry is True
+            met["hit"] += 1
+        else:
+            assert entry is observed  # the cached observation itself
+            met["free"] += 1
+    assert all(met.values()), met
+
+
+def test_a_move_table_knows_nothing_before_it_is_filled_in() -> None:
+    geometry = ArmGeometry(world())
+    table = geometry.move_table(2, -1)
+    assert all(entry is None for entry in table)
+    geometry.learn_move(2, -1, config_index((30, 30, 0)))
+    assert table[config_index((30, 30, 0))] is False
+    assert sum(entry is not None for entry in table) == 1
+
+
+def test_move_tables_are_shared_per_geometry_and_motor() -> None:
+    geometry = ArmGeometry(world())
+    assert geometry.move_table(1, 1) is geometry.move_table(1, 1)
+    assert geometry.move_table(1, 1) is not geometry.move_table(1, -1)
+    assert geometry.move_table(1, 1) is not ArmGeometry(world()).move_table(1, 1)
+
+
 # --- SimArm -------------------------------------------------------------------------------
 
 def test_calls_before_reset_say_what_to_call_first() -> None:

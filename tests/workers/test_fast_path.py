@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coordinator import grow
+from coordinator import GPConfig, SteadyState, grow
 from robot_agents import ArmGeometry, ArmObservation, Config, config_index, load_world
 from schemas import REACHING, Program
 from workers import GeometrySource, evaluate
@@ -40,6 +40,52 @@ def test_fast_path_gives_the_general_outcome_and_trace(env: str, budget: int) ->
         assert fast_trace == plain_trace, program.to_text()
         untraced = evaluate(program, GeometrySource(geometry), world.start, budget)
         assert untraced == plain, program.to_text()
+
+
+def evolved_programs(world_name: str, seed: int, evaluations: int) -> list[Program]:
+    """The programs a short steady-state run asks once it is under way (its second half)."""
+    world = load_world(world_name)
+    source = GeometrySource(ArmGeometry(world))
+    strategy = SteadyState(GPConfig(max_evaluations=evaluations), seed)
+    asked: list[Program] = []
+    while strategy.stop_reason() is None:
+        program = strategy.ask()
+        assert program is not None
+        asked.append(program)
+        strategy.tell(program, evaluate(program, source, world.start, world.steps).fitness)
+    return list(dict.fromkeys(asked[len(asked) // 2:]))
+
+
+@pytest.mark.parametrize(("env", "seed"), [("B", 1), ("E", 2)])
+def test_fast_path_gives_the_general_outcome_on_evolved_programs(env: str, seed: int) -> None:
+    """Bigger programs that drift for most of the budget before they settle into a cycle."""
+    world = load_world(env)
+    programs = evolved_programs(env, seed, 800)
+    geometry = ArmGeometry(world)  # a cold cache: the move tables fill in as the runs go
+    assert len(programs) > 100
+    for budget in (world.steps, 997):
+        for program in programs:
+            fast_trace: list[Config] = []
+            plain_trace: list[Config] = []
+            fast = evaluate(program, GeometrySource(geometry), world.start, budget, fast_trace)
+            plain = evaluate(program, PlainSource(geometry), world.start, budget, plain_trace)
+            assert fast == plain, program.to_text()
+            assert fast_trace == plain_trace, program.to_text()
+            assert evaluate(program, GeometrySource(geometry), world.start, budget) == plain
+
+
+@pytest.mark.parametrize("text", ["Sp", "Sm", "Ep", "Em", "Wp", "Wm",
+                                  "(IF HitPT Sm (IF HitNT Ep Sp))"])
+def test_joint_limits_through_an_observe_put_in_place_of_the_geometrys(text: str) -> None:
+    """Without the geometry's move tables the fast path still stops at a joint's range."""
+    world = load_world("A")
+    geometry = ArmGeometry(world)
+    program = Program.from_text(text)
+    source = GeometrySource(geometry)
+    source.observe = lambda config: geometry.observe(config)  # type: ignore[method-assign]
+    for start in [(0, 0, 0), (59, 59, 59), (58, 1, 30), world.start]:
+        expected = evaluate(program, PlainSource(geometry), start, 120)
+        assert evaluate(program, source, start, 120) == expected, (text, start)
 
 
 def test_an_observe_put_in_place_of_the_geometrys_sees_every_move() -> None:
