@@ -129,7 +129,7 @@ class MemoBackend(Backend):
 
     def __init__(self, session: Any, robot_factory: RobotFactory, *, keys: Keys | None = None,
                  journal_dir: Path | None = None, clock: RobotClock | None = None,
-                 space: str | None = None, entry: str = "step") -> None:
+                 space: str | None = None, entry: str = "step", drain_s: float = 15.0) -> None:
         self.session = session
         self.robot_factory = robot_factory
         self.keys = keys or Keys()
@@ -139,6 +139,10 @@ class MemoBackend(Backend):
         """Memo space name given by the operator, or None for the derived one."""
         self.entry = entry
         """How the physical move of a miss enters the unknown configuration."""
+        self.drain_s = drain_s
+        """How long :meth:`close` keeps trying to hand everything to the store, s (a store
+        restarting when the run ends comes back within it; after it, the journal keeps the
+        rest for the worker's next start)."""
         self._bound: dict[str, _Bound] = {}
 
     def bind(self, batch: JobBatch) -> _Bound:
@@ -208,11 +212,23 @@ class MemoBackend(Backend):
         return EvaluationFailed(f"robot {robot} could not follow job {job.job_id} (nothing of "
                                 f"it written to the memo): {exc}", fatal=False)
 
+    def _drain(self, bound: _Bound) -> None:
+        """Flush until the store has everything or ``drain_s`` has passed."""
+        deadline = time.monotonic() + self.drain_s
+        while not bound.source.flush():
+            if time.monotonic() >= deadline:
+                log.warning("memo store %s did not take everything within %.0f s; %d "
+                            "observation(s) and the unreported counts stay in the journal "
+                            "for the next start", bound.client.spec.name, self.drain_s,
+                            bound.client.pending)
+                return
+            time.sleep(0.5)
+
     def close(self) -> None:
         """Hand every count and observation to the store, then release robots."""
         for bound in self._bound.values():
             try:
-                bound.source.flush()
+                self._drain(bound)
             finally:
                 bound.client.close()
                 bound.robot.stop()

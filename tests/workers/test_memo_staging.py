@@ -3,6 +3,8 @@ nothing (real store over zenoh on loopback)."""
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -169,3 +171,36 @@ def test_a_robot_moved_off_its_way_is_stopped_not_sent_home(session: Any) -> Non
     assert failure.value.fatal and robot.stops >= 1
     assert robot.config == (20, 30, 30)
     backend.close()
+
+
+def test_closing_waits_for_a_store_that_comes_back(router: str, tmp_path: Path) -> None:
+    """The run can end while the store restarts: the worker's last observations and counts
+    still reach it before the worker lets go."""
+    robot = Arm("arm-1")
+    jobs = batch(WALK, WALK_BACK)
+    db = tmp_path / "memo.db"
+    with open_session("client", connect=[router]) as store_session, \
+            open_session("client", connect=[router]) as client:
+        storage = MemoStorage(db)
+        service = MemoService(store_session, storage).start()
+        backend = MemoBackend(client, lambda world: robot, journal_dir=tmp_path / "journal",
+                              drain_s=30.0)
+        backend.evaluate(jobs, jobs.jobs[0])
+        service.close()
+        storage.close()  # the store is gone
+        backend.evaluate(jobs, jobs.jobs[1])  # its observations wait in the journal
+        restarted: list[MemoService] = []
+
+        def restart() -> None:
+            time.sleep(1.5)
+            restarted.append(MemoService(store_session, MemoStorage(db)).start())
+
+        thread = threading.Thread(target=restart)
+        thread.start()
+        backend.close()
+        thread.join()
+        totals = query_stats(client)["totals"]
+        restarted[0].close()
+        restarted[0].storage.close()
+    assert totals["observations"] == totals["physical_moves"] + totals["sync_moves"] > 0
+    assert totals["physical_moves"] >= robot.moves - totals["sync_moves"] > 0
