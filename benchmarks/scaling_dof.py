@@ -66,7 +66,6 @@ from memo_store import (
     query_stats,
 )
 from robot_agents import (
-    POSITIONS_PER_JOINT,
     SENSING_TERMINALS,
     ArmGeometry,
     ArmObservation,
@@ -91,37 +90,9 @@ ROBOT = "synthetic-arm"
 
 
 # ------------------------------------------------------------------ the generic interpreter
-class _Finished(Exception):
-    """Raised inside a pass when the budget is used up or the target is reached."""
-
-
 class JointBody(ArmBody):
-    """:class:`workers.ArmBody` with a motor command for each of any number of joints."""
-
-    def motor(self, joint: int, delta: int) -> bool:
-        if self.steps >= self.budget or self.distance <= SUCCESS_PX:
-            raise _Finished
-        self.steps += 1
-        current = tuple(self.config)
-        position = current[joint] + delta
-        obs = None
-        if 0 <= position < POSITIONS_PER_JOINT:
-            target = (*current[:joint], position, *current[joint + 1:])
-            obs = self.source.move(current, target)  # type: ignore[arg-type]
-        hit = obs is not None and obs.hit
-        if delta > 0:
-            self.hit_plus = hit
-        else:
-            self.hit_minus = hit
-        if obs is None or hit:
-            self.last_closer = self.last_farther = False
-            return False
-        self.config = list(target)
-        self.last_closer = obs.distance < self.distance
-        self.last_farther = obs.distance > self.distance
-        self.distance = obs.distance
-        self.obs = obs
-        return True
+    """:class:`workers.ArmBody` (whose motor command takes any number of joints) with the
+    terminals of an arm of ``dof`` joints."""
 
     def joint_terminals(self, dof: int) -> dict[str, Callable[[], bool]]:
         """Table 1 for ``dof`` joints: a motor command per joint and direction, and the
@@ -137,15 +108,7 @@ def run_program(program: Program, source: MotionSource, start: Sequence[int], bu
                 dof: int) -> Evaluation:
     """``workers.evaluate`` for an arm of ``dof`` joints."""
     body = JointBody(source, tuple(start), budget)  # type: ignore[arg-type]
-    root = compile_program(program, body.joint_terminals(dof))
-    try:
-        while body.distance > SUCCESS_PX:
-            before = body.steps
-            root()
-            if body.steps == before:
-                break  # a pass without a motor command would repeat forever
-    except _Finished:
-        pass
+    body.run(compile_program(program, body.joint_terminals(dof)))
     return Evaluation(fitness=fitness_of(body.distance), distance=body.distance,
                       moves=body.steps, solved=body.distance <= SUCCESS_PX,
                       final=tuple(body.config))  # type: ignore[arg-type]

@@ -130,7 +130,7 @@ class ArmBody:
         if self.steps >= self.budget or self.distance <= SUCCESS_PX:
             raise _Finished
         self.steps += 1
-        current = (self.config[0], self.config[1], self.config[2])
+        current = tuple(self.config)  # any number of joints, not only the arm's three
         position = current[joint] + delta
         obs = None
         if 0 <= position < POSITIONS_PER_JOINT:
@@ -151,6 +151,18 @@ class ArmBody:
         self.distance = obs.distance
         self.obs = obs
         return True
+
+    def run(self, root: Node) -> None:
+        """Run ``root`` from the top, pass after pass, until the budget is used, the target
+        reached, or a pass makes no motor command (it would repeat forever)."""
+        try:
+            while self.distance > SUCCESS_PX:
+                before = self.steps
+                root()
+                if self.steps == before:
+                    break
+        except _Finished:
+            pass
 
     def terminals(self) -> dict[str, Node]:
         """Table 1 of seed 000 as zero-argument callables."""
@@ -222,15 +234,7 @@ def evaluate(program: Program, source: MotionSource, start: Config, budget: int,
     if _is_plain_geometry(source):
         return source._evaluate(program, start, budget, trace)  # type: ignore[attr-defined]
     body = ArmBody(source, start, budget)
-    root = compile_program(program, body.terminals())
-    try:
-        while body.distance > SUCCESS_PX:
-            before = body.steps
-            root()
-            if body.steps == before:
-                break
-    except _Finished:
-        pass
+    body.run(compile_program(program, body.terminals()))
     if trace is not None:
         trace.extend(body.trace)
     return _outcome(body.distance, body.steps, body.config)
