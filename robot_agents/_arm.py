@@ -17,7 +17,7 @@ end effector (the hand's tip). A configuration *hits* when a link, as a segment 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,15 +133,6 @@ class ArmGeometry:
     def sees(self, effector: tuple[float, float]) -> bool:
         """Line of sight from the end effector to the target centre."""
         return not self.segment_hits(effector, self.world.target, radius=0.0)
-
-    def cache_lookup(self) -> Callable[[int], ArmObservation | None]:
-        """The look-up of the observations made so far, by :func:`config_index`.
-
-        It returns None for a configuration not observed yet (then call :meth:`observe`):
-        an interpreter that keeps the index of its configuration reads the cache with no
-        call of ``observe`` and no index to compute.
-        """
-        return self._cache.get
 
     def move_table(self, joint: int, delta: int) -> list[ArmObservation | bool | None]:
         """What one servo step of ``joint`` by ``delta`` (+1 or -1) meets, by the

@@ -228,14 +228,7 @@ class Program:
         open_children: list[int] = []
         for arity in map(self.pset._arity.__getitem__, self.tokens):
             result.append(len(open_children) + 1)
-            if arity:
-                open_children.append(arity)
-                continue
-            while open_children:
-                open_children[-1] -= 1
-                if open_children[-1]:
-                    break
-                open_children.pop()
+            _descend(open_children, arity)
         return tuple(result)
 
     def _nodes(self, internal: bool) -> tuple[int, ...]:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coordinator import GPConfig, SteadyState, grow
-from robot_agents import ArmGeometry, ArmObservation, Config, config_index, load_world
+from robot_agents import ArmGeometry, ArmObservation, Config, load_world
 from schemas import REACHING, Program
 from workers import GeometrySource, evaluate
 
@@ -105,13 +105,3 @@ def test_an_observe_put_in_place_of_the_geometrys_sees_every_move() -> None:
     source.observe = counting  # type: ignore[method-assign]
     assert evaluate(program, source, world.start, 200) == expected
     assert len(moved) > 1 and set(moved) <= set(seen)
-
-
-def test_cache_lookup_knows_only_what_was_observed() -> None:
-    geometry = ArmGeometry(load_world("B"))
-    lookup = geometry.cache_lookup()
-    config = (10, 20, 30)
-    assert lookup(config_index(config)) is None
-    observed = geometry.observe(config)
-    assert lookup(config_index(config)) is observed
-    assert lookup(config_index((10, 20, 31))) is None
