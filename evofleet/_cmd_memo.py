@@ -14,18 +14,16 @@ import sys
 import threading
 import time
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from memo_store import (
-    MemoError,
-    MemoService,
-    MemoStorage,
-    Registration,
-    format_stats,
-    query_stats,
-)
 from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
 from schemas import open_session as _open_session
+
+if TYPE_CHECKING:
+    from memo_store import Registration
+
+# memo_store (numpy, SQLite) is imported inside the commands: every `evofleet` command builds
+# this parser, and most never touch the store.
 
 __all__ = ["main", "register", "register_robots", "robots", "serve", "stats",
            "unregister_robots"]
@@ -133,6 +131,8 @@ def _fail(message: str) -> int:
 
 def serve(args: argparse.Namespace) -> int:
     """Run the store until SIGINT or SIGTERM, then close everything; the exit code."""
+    from memo_store import MemoError, MemoService, MemoStorage
+
     _logging(args)
     if not is_name(args.prefix):
         return _fail(f"--prefix {args.prefix!r} must be letters, digits, '-', '_' or '.'")
@@ -164,6 +164,8 @@ def serve(args: argparse.Namespace) -> int:
 
 def stats(args: argparse.Namespace) -> int:
     """Print the statistics (text or ``--json``); 1 when no store answers."""
+    from memo_store import MemoError, format_stats, query_stats
+
     try:
         with _session(args) as session:
             body = query_stats(session, Keys(args.prefix), args.space, timeout_s=args.timeout)
@@ -178,6 +180,8 @@ def stats(args: argparse.Namespace) -> int:
 
 def register_robots(args: argparse.Namespace) -> int:
     """Register each ``--robot`` for ``--space``; 1 on a bad name or database."""
+    from memo_store import MemoError, MemoStorage
+
     try:
         storage = MemoStorage(args.db)
     except MemoError as exc:
@@ -200,6 +204,8 @@ def register_robots(args: argparse.Namespace) -> int:
 
 def unregister_robots(args: argparse.Namespace) -> int:
     """Withdraw each ``--robot``'s registration for ``--space``; 1 if one had none."""
+    from memo_store import MemoError, MemoStorage
+
     try:
         storage = MemoStorage(args.db)
     except MemoError as exc:
@@ -222,6 +228,8 @@ def unregister_robots(args: argparse.Namespace) -> int:
 
 def robots(args: argparse.Namespace) -> int:
     """Print the registrations (text or ``--json`` lines)."""
+    from memo_store import MemoError, MemoStorage
+
     try:
         storage = MemoStorage(args.db)
     except MemoError as exc:

@@ -16,6 +16,7 @@ import multiprocessing as mp
 import sys
 import threading
 import time
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -52,15 +53,27 @@ def register_up(subparsers: Any) -> None:
     p.set_defaults(func=cmd_up)
 
 
-def _child(argv: list[str]) -> None:
+def _child(orders: Connection, warm: tuple[str, ...]) -> None:
     """Entry point of every spawned child: the same command line as by hand.
 
-    A crash is written to the child's own log as well, since its stderr may not be watched.
+    The child imports what its role needs (``warm``) while the launcher is still configuring
+    the run, then waits for its command line on ``orders``; a child sent none (the run never
+    started) exits quietly. A crash is written to the child's own log as well, since its
+    stderr may not be watched.
     """
+    import importlib
     import logging
 
     from .cli import main
 
+    for module in warm:
+        importlib.import_module(module)
+    try:
+        argv = orders.recv()
+    except EOFError:
+        return
+    finally:
+        orders.close()
     try:
         code = main(argv)
     except BaseException:
@@ -70,24 +83,42 @@ def _child(argv: list[str]) -> None:
 
 
 class _Fleet:
-    """The child processes of one local fleet (memo store and workers)."""
+    """The child processes of one local fleet (memo store and workers).
 
-    def __init__(self, endpoint: str, prefix: str, log_dir: Path) -> None:
+    Children are spawned first (:meth:`spawn`), and each is told its command line later
+    (:meth:`start`): a fresh interpreter spends a few hundred milliseconds importing numpy,
+    pymunk and zenoh, and it does so while this process sets the run up.
+    """
+
+    def __init__(self, endpoint: str, prefix: str) -> None:
         self.ctx = mp.get_context("spawn")
         self.endpoint = endpoint
         self.prefix = prefix
-        self.log_dir = log_dir
         self.children: dict[str, mp.process.BaseProcess] = {}
         self.worker_ids: dict[str, str] = {}
         """Child name -> the worker id it serves under."""
+        self._orders: dict[str, Connection] = {}
 
-    def start(self, name: str, argv: list[str]) -> mp.process.BaseProcess:
-        full = [*argv, "--log-file", str(self.log_dir / f"{name}.log"),
-                "--connect", self.endpoint, "--prefix", self.prefix]
-        process = self.ctx.Process(target=_child, args=(full,), name=name, daemon=False)
+    def spawn(self, name: str, warm: tuple[str, ...]) -> None:
+        """Start child ``name``, importing ``warm``, to be told its command line later."""
+        ours, theirs = self.ctx.Pipe(duplex=False)
+        process = self.ctx.Process(target=_child, args=(ours, warm), name=name, daemon=False)
         process.start()
-        self.children[name] = process
-        return process
+        ours.close()
+        self.children[name], self._orders[name] = process, theirs
+
+    def start(self, name: str, argv: list[str], log_dir: Path) -> None:
+        """Tell the spawned child ``name`` to run ``argv`` (with this fleet's zenoh options)."""
+        orders = self._orders.pop(name)
+        orders.send([*argv, "--log-file", str(log_dir / f"{name}.log"),
+                     "--connect", self.endpoint, "--prefix", self.prefix])
+        orders.close()
+
+    def dismiss_idle(self) -> None:
+        """Let every child that was never told a command line exit."""
+        for orders in self._orders.values():
+            orders.close()
+        self._orders.clear()
 
     def workers(self) -> list[mp.process.BaseProcess]:
         return [p for name, p in self.children.items() if name.startswith("worker")]
@@ -99,6 +130,7 @@ class _Fleet:
 
     def stop(self, timeout: float = 5.0) -> None:
         """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL."""
+        self.dismiss_idle()
         deadline = time.monotonic() + timeout
         for process in self.children.values():
             process.join(max(0.0, deadline - time.monotonic()))
@@ -124,7 +156,6 @@ def _port_free(endpoint: str) -> bool:
 def cmd_up(args: argparse.Namespace) -> int:
     from schemas import free_endpoint
 
-    config = run_config_from(args)
     endpoint = free_endpoint() if args.listen == "auto" else args.listen
     if not endpoint.startswith("tcp/"):
         print("evofleet up: --listen must be a tcp/HOST:PORT endpoint", file=sys.stderr)
@@ -133,11 +164,13 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"evofleet up: {endpoint} is in use (another fleet?); pass --listen auto or "
               "another port", file=sys.stderr)
         return 2
-    run_dir = args.runs_dir / config.run
-    run_dir.mkdir(parents=True, exist_ok=True)
-    setup_logging(0, run_dir / "logs" / "coordinator.log")
-    fleet = _Fleet(endpoint, args.prefix, run_dir / "logs")
+    fleet = _Fleet(endpoint, args.prefix)
     try:
+        _spawn_children(fleet, args)
+        config = run_config_from(args)
+        run_dir = args.runs_dir / config.run
+        run_dir.mkdir(parents=True, exist_ok=True)
+        setup_logging(0, run_dir / "logs" / "coordinator.log")
         outcome = _run_fleet(fleet, args, config, run_dir, endpoint)
     finally:
         fleet.stop()
@@ -158,8 +191,9 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
                endpoint: str) -> tuple[dict[str, Any], list[Any]] | None:
     """Router and coordinator in this process, memo store and workers as children.
 
-    Everything starts at once: the router session listens before any child is spawned, and a
-    worker that asks before the coordinator serves simply asks again. The summary is printed
+    Everything starts at once: the children were spawned before the run was configured, the
+    router session listens before any of them is told its command line, and a worker that
+    asks before the coordinator serves simply asks again. The summary is printed
     as soon as the run is over (before the children have exited and the curve is drawn).
     """
     (run_dir / "run_options.json").write_text(json.dumps({"workers": args.workers,
@@ -227,12 +261,21 @@ def _let_workers_leave(fleet: _Fleet, told: set[str], timeout: float = 5.0) -> N
         process.join(max(0.0, deadline - time.monotonic()))
 
 
+def _spawn_children(fleet: _Fleet, args: argparse.Namespace) -> None:
+    """Spawn the memo store (with --online) and the workers, to be started once configured."""
+    if args.online:
+        fleet.spawn("memo", ("memo_store",))
+    for index in range(args.workers):
+        fleet.spawn(f"worker-{index}", ("workers",))
+
+
 def _start_children(fleet: _Fleet, args: argparse.Namespace, config: Any,
                     run_dir: Path) -> list[str]:
-    """Spawn the memo store (with --online) and the workers; returns the workers' memo options."""
+    """Start the memo store (with --online) and the workers; returns the workers' memo options."""
     memo_argv: list[str] = []
+    logs = run_dir / "logs"
     if args.online:
-        fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")])
+        fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")], logs)
         memo_argv = ["--memo", "--move-s", str(args.move_s), "--memo-entry", args.memo_entry,
                      "--journal-dir", str(run_dir / "journals")]
     for index in range(args.workers):
@@ -241,7 +284,7 @@ def _start_children(fleet: _Fleet, args: argparse.Namespace, config: Any,
         fleet.worker_ids[f"worker-{index}"] = worker_id
         fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
                                         "--id", worker_id, "--batch", str(args.batch),
-                                        *memo_argv, *own])
+                                        *memo_argv, *own], logs)
     return memo_argv
 
 

@@ -76,3 +76,19 @@ def test_the_launchers_router_session_serves_clients_that_connect_to_it() -> Non
             replies = list(client.get("evofleet/test/echo", timeout=5.0))
         queryable.undeclare()
     assert [r.ok.payload.to_bytes() for r in replies if r.ok is not None] == [b"here"]
+
+
+def test_a_bad_run_file_ends_the_launch_and_the_children_spawned_before_it(
+        tmp_path: Path) -> None:
+    # The workers are spawned before the run file is read; a launch that fails there must
+    # still end them (a non-daemon child left waiting would keep the launcher alive), say
+    # what is wrong and make no run directory.
+    run_file = tmp_path / "run.toml"
+    run_file.write_text('task = "reaching"\n[gp]\npopulation = "many"\n')
+    done = subprocess.run(
+        [sys.executable, "-m", "evofleet.cli", "up", "--config", str(run_file), "--runs-dir",
+         str(tmp_path / "runs"), "--listen", "auto", "--workers", "2", "--quiet"],
+        capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr[-3000:]
+    assert "population" in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "runs").exists()
