@@ -31,8 +31,10 @@ __all__ = ["STOP_REASONS", "SteadyState", "Strategy"]
 STOP_REASONS = ("solved", "stagnation", "budget")
 """What :meth:`Strategy.stop_reason` can return besides None."""
 HANDED_OUT_KEPT = 4096
-"""Programs handed out and not yet told that are kept, so that a tell gets back the same
-object, with the depth table its breeding made (a cache: no part of the state)."""
+"""Programs last handed out that are kept, so that a tell gets back the same object, with the
+depth table its breeding made (a cache: no part of the state). A tell does not take its
+program out: the same tokens are often handed out again (a copy, or a child that did not fit
+the limits and fell back to its parent), and each copy told should find the table too."""
 STATE_VERSION = 2
 """Layout version of :meth:`SteadyState.state` (2 added the pending uniform draws)."""
 _READABLE_VERSIONS = (1, STATE_VERSION)
@@ -153,7 +155,7 @@ class SteadyState(Strategy):
         return next(op for rate, op in reversed(self._operators) if rate > 0)
 
     def tell(self, program: Program, fitness: float) -> None:
-        program = self._handed_out.pop(program.tokens, program)
+        program = self._handed_out.get(program.tokens, program)
         fitness = _comparable(fitness)
         self._evaluations += 1
         if self._best is None or fitness > self._best[1]:
