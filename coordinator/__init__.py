@@ -3,7 +3,7 @@
 from ._checkpoint import ResultLog, read_checkpoint, write_atomic, write_checkpoint
 from ._config import REPLACEMENT_NAMES, GPConfig
 from ._draws import Draws
-from ._errors import CheckpointError, ConfigError, CoordinatorError, StateError
+from ._errors import CheckpointError, ConfigError, CoordinatorError, ReportError, StateError
 from ._init import DUPLICATE_REDRAWS, full, grow, initial_programs, ramped
 from ._ledger import Lease, Ledger, Outcome
 from ._replacement import InverseTournament, Replacement, ReplaceWorst, replacement_for
@@ -48,6 +48,7 @@ __all__ = [
     "Outcome",
     "ReplaceWorst",
     "Replacement",
+    "ReportError",
     "Reproduction",
     "ResultLog",
     "RunConfig",
