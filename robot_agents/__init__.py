@@ -2,7 +2,15 @@
 
 from typing import TYPE_CHECKING, Any
 
-from ._arm import LINK_RADIUS, ArmGeometry, ArmObservation, Config, config_index, index_config
+from ._arm import (
+    GRID_AFTER_MISSES,
+    LINK_RADIUS,
+    ArmGeometry,
+    ArmObservation,
+    Config,
+    config_index,
+    index_config,
+)
 from ._cspace import (
     SOLUTION_PX,
     CSpaceReport,
@@ -26,6 +34,7 @@ from ._errors import (
     VisionError,
     WorldFileError,
 )
+from ._grid import GRID_MARGIN, CollisionGrid, classify_grid
 from ._robot import ArmRobot, MotorCommand, Robot, RobotInfo, SimArm
 from ._synthetic import (
     MAX_SYNTHETIC_DOF,
@@ -51,6 +60,8 @@ __all__ = [
     "BOARD_PATTERN",
     "DEFAULT_LINKS",
     "EMULATED_DEVICES",
+    "GRID_AFTER_MISSES",
+    "GRID_MARGIN",
     "LINK_RADIUS",
     "MAX_SYNTHETIC_DOF",
     "POSITIONS_PER_JOINT",
@@ -68,6 +79,7 @@ __all__ = [
     "CameraCalibration",
     "CameraModel",
     "CameraSource",
+    "CollisionGrid",
     "Config",
     "DeviceEmulator",
     "EmulatedArm",
@@ -112,6 +124,7 @@ __all__ = [
     "calibrate_camera",
     "calibrate_from",
     "camera_source",
+    "classify_grid",
     "collect_board_views",
     "config_index",
     "effector_distances",

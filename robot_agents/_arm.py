@@ -12,6 +12,11 @@ commands of Table 1):
 The four joint marks are the shoulder pivot (the world's ``base``), the elbow, the wrist and the
 end effector (the hand's tip). A configuration *hits* when a link, as a segment of radius
 ``LINK_RADIUS``, overlaps an obstacle, or a mark leaves the image.
+
+pymunk answers each query exactly but costs tens of microseconds. A geometry that learns many
+configurations (an interpreter filling in its move tables, :meth:`ArmGeometry.free_mask`)
+first classifies the whole grid with numpy (:mod:`._grid`, tens of milliseconds) and asks
+pymunk only about the few configurations the classification leaves undecided.
 """
 
 from __future__ import annotations
@@ -23,9 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
+from ._grid import NO, UNDECIDED, YES, CollisionGrid, classify_grid
 from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
 
 __all__ = [
+    "GRID_AFTER_MISSES",
     "LINK_RADIUS",
     "ArmGeometry",
     "ArmObservation",
@@ -41,6 +48,8 @@ N = POSITIONS_PER_JOINT
 # A segment's box is widened by this beyond its radius before it is compared with the
 # obstacles' boxes, so that rounding cannot make the quick test skip a query that would hit.
 _BOX_MARGIN = 1e-6
+GRID_AFTER_MISSES = 128
+"""New observations after which :meth:`ArmGeometry.observe` classifies the whole grid."""
 
 
 def config_index(config: Sequence[int]) -> int:
@@ -70,10 +79,16 @@ class ArmObservation:
 
 
 class ArmGeometry:
-    """Exact kinematics and pymunk collision queries for one world, cached per configuration."""
+    """Exact kinematics and pymunk collision queries for one world, cached per configuration.
 
-    def __init__(self, world: World) -> None:
+    With ``use_grid`` (the default) the collision grid is classified on first need: the first
+    :meth:`learn_move`, :meth:`free_mask`, or the ``GRID_AFTER_MISSES``-th new observation.
+    Without it every new observation asks pymunk (the reference the grid is measured against).
+    """
+
+    def __init__(self, world: World, *, use_grid: bool = True) -> None:
         self.world = world
+        self.use_grid = use_grid
         self._space = pymunk.Space()
         self._boxes = [(r.x0, r.y0, r.x1, r.y1) for r in world.obstacles]
         for rect in world.obstacles:
@@ -86,6 +101,10 @@ class ArmGeometry:
         self._probe = pymunk.Segment(self._probe_body, (0, 0), (1, 0), LINK_RADIUS)
         self._cache: dict[int, ArmObservation] = {}
         self._moves: dict[tuple[int, int], list[ArmObservation | bool | None]] = {}
+        self._grid: CollisionGrid | None = None
+        # The grid's codes as bytes: indexing bytes gives a plain int, faster than numpy.
+        self._hit_codes = self._see_codes = b""
+        self._misses = 0
 
     def points(self, config: Sequence[int]) -> tuple[tuple[float, float], ...]:
         """The four mark positions of ``config``, px."""
@@ -152,6 +171,8 @@ class ArmGeometry:
 
     def learn_move(self, joint: int, delta: int, index: int) -> ArmObservation | bool:
         """Fill in (and return) the entry ``index`` of :meth:`move_table`."""
+        if self._grid is None and self.use_grid:
+            self.collision_grid()
         place = N ** (2 - joint)
         entry: ArmObservation | bool = False
         if index // place % N != (N - 1 if delta > 0 else 0):
@@ -176,11 +197,36 @@ class ArmGeometry:
         marks = self.points(config)
         tx, ty = self.world.target
         ex, ey = marks[-1]
-        obs = ArmObservation(config=(int(config[0]), int(config[1]), int(config[2])),
-                             points=marks, hit=self.hits(marks), see=self.sees(marks[-1]),
-                             distance=math.hypot(ex - tx, ey - ty))
+        hit_code = see_code = UNDECIDED
+        if self._grid is None:
+            self._misses += 1
+            if self._misses >= GRID_AFTER_MISSES and self.use_grid:
+                self.collision_grid()
+        if self._grid is not None and 0 <= config[0] < N and 0 <= config[1] < N \
+                and 0 <= config[2] < N:
+            hit_code, see_code = self._hit_codes[key], self._see_codes[key]
+        obs = ArmObservation(
+            config=(int(config[0]), int(config[1]), int(config[2])), points=marks,
+            hit=self.hits(marks) if hit_code == UNDECIDED else hit_code == YES,
+            see=self.sees(marks[-1]) if see_code == UNDECIDED else see_code == YES,
+            distance=math.hypot(ex - tx, ey - ty))
         self._cache[key] = obs
         return obs
+
+    @property
+    def has_grid(self) -> bool:
+        """The collision grid has been classified."""
+        return self._grid is not None
+
+    def collision_grid(self) -> CollisionGrid:
+        """Hit and sight codes of every configuration (classified once, on the first call)."""
+        if self._grid is None:
+            grid = classify_grid(self.world, LINK_RADIUS)
+            self._hit_codes, self._see_codes = grid.hit.tobytes(), grid.see.tobytes()
+            # Read-only views of those bytes: one copy of the codes, which no reader can change.
+            self._grid = CollisionGrid(hit=np.frombuffer(self._hit_codes, dtype=np.int8),
+                                       see=np.frombuffer(self._see_codes, dtype=np.int8))
+        return self._grid
 
     def all_effectors(self) -> np.ndarray:
         """End-effector positions of all 60**3 configurations, shape (216000, 2), px."""
@@ -195,5 +241,11 @@ class ArmGeometry:
 
     def free_mask(self) -> np.ndarray:
         """Boolean array over all 60**3 configurations: True where the arm does not hit."""
-        return np.fromiter((not self.observe(index_config(i)).hit for i in range(N ** 3)),
-                           dtype=bool, count=N ** 3)
+        if not self.use_grid:
+            return np.fromiter((not self.observe(index_config(i)).hit for i in range(N ** 3)),
+                               dtype=bool, count=N ** 3)
+        codes = self.collision_grid().hit
+        free = codes == NO
+        for index in np.flatnonzero(codes == UNDECIDED):
+            free[index] = not self.observe(index_config(int(index))).hit
+        return free
