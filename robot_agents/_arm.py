@@ -98,7 +98,6 @@ class ArmGeometry:
         # A shape holds only a weak reference to its body: keep the body alive here, or its
         # memory is freed and later queries read a dangling transform.
         self._probe_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        self._probe = pymunk.Segment(self._probe_body, (0, 0), (1, 0), LINK_RADIUS)
         self._cache: dict[int, ArmObservation] = {}
         self._moves: dict[tuple[int, int], list[ArmObservation | bool | None]] = {}
         self._grid: CollisionGrid | None = None
@@ -134,9 +133,10 @@ class ArmGeometry:
                 break
         else:
             return False
-        probe = self._probe
-        probe.unsafe_set_endpoints(a, b)
-        probe.unsafe_set_radius(radius)
+        # A new segment per query: moving one with unsafe_set_endpoints leaves its normal
+        # flipped (Chipmunk sets it with perp, its constructor with rperp), and such a probe
+        # can overlap an obstacle's corner with its end and still report no contact.
+        probe = pymunk.Segment(self._probe_body, a, b, radius)
         probe.cache_bb()
         return bool(self._space.shape_query(probe))
 

@@ -8,12 +8,6 @@ crosses no obstacle). A code is decided only when the geometry is clear of the b
 the last bit) or pymunk's own tolerances could tip the answer either way, it is
 :data:`UNDECIDED`, and the caller asks pymunk. So a decided code always equals pymunk's answer.
 
-pymunk's answer is not always the geometric one: its probe segment (moved with
-``unsafe_set_endpoints``, which flips the segment's normal) can overlap an obstacle and yet
-yield no contact when the nearest points are an end of the segment and a corner of the
-rectangle. Such overlaps are left undecided too; every other overlap (a segment crossing the
-rectangle, or nearest at one of its edges or at the segment's side) always gets its contact.
-
 The upper arm depends on the shoulder only and the forearm on shoulder and elbow: each link is
 classified once for all the configurations that share it, and broadcast.
 """
@@ -193,23 +187,8 @@ def _segment_box(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray,
         no[apart] = distance > radius + margin
         close = np.concatenate([apart[distance < radius - margin],
                                 np.flatnonzero(touching & ~yes)])
-        # An end of the segment near a corner may overlap without a pymunk contact (see the
-        # module docstring): only pymunk can say.
-        safe = ~_end_near_corner(ax[close], ay[close], bx[close], by[close], box,
-                                 radius + margin)
-        yes[close[safe]] = True
+        yes[close] = True
     return yes, no
-
-
-def _end_near_corner(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray,
-                     box: tuple[float, float, float, float], reach: float) -> np.ndarray:
-    """An end of the segment lies within ``reach`` of a corner of ``box``."""
-    x0, y0, x1, y1 = box
-    near = np.zeros(ax.shape, dtype=bool)
-    for cx, cy in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
-        near |= np.hypot(ax - cx, ay - cy) < reach
-        near |= np.hypot(bx - cx, by - cy) < reach
-    return near
 
 
 def _crosses(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray,

@@ -155,14 +155,18 @@ def test_a_sight_line_through_an_obstacle_corner_is_left_to_pymunk() -> None:
     assert geometry.observe((30, 30, 30)) == reference.observe((30, 30, 30))
 
 
-def test_an_end_near_an_obstacle_corner_is_left_to_pymunk() -> None:
-    # The hand's tip is 1.68 px from the wall's corner, within LINK_RADIUS: pymunk's verdict,
-    # whatever it is, must be the observation's.
+def test_a_link_end_that_overlaps_an_obstacle_corner_hits() -> None:
+    # The hand's tip is 1.68 px from the wall's corner (239, 180), within LINK_RADIUS: the
+    # link overlaps the wall. (A pymunk probe moved with unsafe_set_endpoints has its normal
+    # flipped and reported no contact here.)
     geometry = ArmGeometry(load_world("B"))
     reference = ArmGeometry(geometry.world, use_grid=False)
     config = (33, 51, 58)
-    assert geometry.collision_grid().hit[config_index(config)] == CollisionGrid.UNDECIDED
+    wrist, tip = reference.points(config)[2:]
+    assert reference.segment_hits(wrist, tip)
+    assert geometry.collision_grid().hit[config_index(config)] == CollisionGrid.YES
     assert geometry.observe(config) == reference.observe(config)
+    assert reference.observe(config).hit
 
 
 # --- when the grid is built -------------------------------------------------------------------
