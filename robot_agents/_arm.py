@@ -24,12 +24,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pymunk
 
 from ._grid import NO, UNDECIDED, YES, CollisionGrid, classify_grid
 from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
+
+if TYPE_CHECKING:
+    import pymunk
 
 __all__ = [
     "GRID_AFTER_MISSES",
@@ -89,15 +93,7 @@ class ArmGeometry:
     def __init__(self, world: World, *, use_grid: bool = True) -> None:
         self.world = world
         self.use_grid = use_grid
-        self._space = pymunk.Space()
         self._boxes = [(r.x0, r.y0, r.x1, r.y1) for r in world.obstacles]
-        for rect in world.obstacles:
-            corners = [(rect.x0, rect.y0), (rect.x1, rect.y0), (rect.x1, rect.y1),
-                       (rect.x0, rect.y1)]
-            self._space.add(pymunk.Poly(self._space.static_body, corners))
-        # A shape holds only a weak reference to its body: keep the body alive here, or its
-        # memory is freed and later queries read a dangling transform.
-        self._probe_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self._cache: dict[int, ArmObservation] = {}
         self._moves: dict[tuple[int, int], list[ArmObservation | bool | None]] = {}
         self._grid: CollisionGrid | None = None
@@ -133,12 +129,33 @@ class ArmGeometry:
                 break
         else:
             return False
+        import pymunk
+
+        space, body = self._pymunk
         # A new segment per query: moving one with unsafe_set_endpoints leaves its normal
         # flipped (Chipmunk sets it with perp, its constructor with rperp), and such a probe
         # can overlap an obstacle's corner with its end and still report no contact.
-        probe = pymunk.Segment(self._probe_body, a, b, radius)
+        probe = pymunk.Segment(body, a, b, radius)
         probe.cache_bb()
-        return bool(self._space.shape_query(probe))
+        return bool(space.shape_query(probe))
+
+    @cached_property
+    def _pymunk(self) -> tuple[pymunk.Space, pymunk.Body]:
+        """The obstacles as a pymunk space, and the body the query segments hang on.
+
+        Made on the first exact query, and pymunk imported only then: a geometry whose grid
+        decides every configuration never needs it.
+        """
+        import pymunk
+
+        space = pymunk.Space()
+        for rect in self.world.obstacles:
+            corners = [(rect.x0, rect.y0), (rect.x1, rect.y0), (rect.x1, rect.y1),
+                       (rect.x0, rect.y1)]
+            space.add(pymunk.Poly(space.static_body, corners))
+        # A shape holds only a weak reference to its body: the body is kept here, or its
+        # memory is freed and later queries read a dangling transform.
+        return space, pymunk.Body(body_type=pymunk.Body.KINEMATIC)
 
     def hits(self, marks: Sequence[tuple[float, float]]) -> bool:
         """Collision of an arm drawn through ``marks`` (obstacles or image border)."""
