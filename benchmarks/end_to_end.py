@@ -34,11 +34,12 @@ from _common import emit, machine, rounded, save_plot
 HERE = Path(__file__).resolve().parent
 
 
-def run_fleet(env: str, seed: int, budget: int, batch: int, runs_dir: Path,
+def run_fleet(env: str, seed: int, budget: int, population: int, batch: int, runs_dir: Path,
               extra: list[str]) -> dict[str, Any]:
     argv = [sys.executable, "-m", "evofleet.cli", "up", "--workers", "2", "--listen", "auto",
             "--json", "--quiet", "--env", env, "--seed", str(seed), "--max-evaluations",
-            str(budget), "--batch", str(batch), "--runs-dir", str(runs_dir), *extra]
+            str(budget), "--population", str(population), "--batch", str(batch),
+            "--runs-dir", str(runs_dir), *extra]
     summary, result_s, wall = _timed(argv)
     return {"side": "evofleet", "seed": seed, "result_s": result_s, "wall_s": wall,
             "solved": summary["solved"],
@@ -46,9 +47,10 @@ def run_fleet(env: str, seed: int, budget: int, batch: int, runs_dir: Path,
             "best_fitness": summary["best_fitness"], "stop_reason": summary["stop_reason"]}
 
 
-def run_deap(env: str, seed: int, budget: int) -> dict[str, Any]:
+def run_deap(env: str, seed: int, budget: int, population: int) -> dict[str, Any]:
     argv = [sys.executable, str(HERE / "peer_deap.py"), "--json", "--env", env, "--seed",
-            str(seed), "--workers", "2", "--max-evaluations", str(budget)]
+            str(seed), "--workers", "2", "--max-evaluations", str(budget), "--population",
+            str(population)]
     summary, result_s, wall = _timed(argv)
     return {"side": "deap", "seed": seed, "result_s": result_s, "wall_s": wall,
             "solved": summary["solved"],
@@ -89,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1, help="first seed; pair i uses seed+i")
     parser.add_argument("--max-evaluations", type=int, default=20_000,
                         help="evaluation budget of every run (default 20000)")
+    parser.add_argument("--population", type=int, default=200,
+                        help="population of both sides (default 200, Table 3's); a larger "
+                        "one makes runs longer")
     parser.add_argument("--batch", type=int, default=8,
                         help="jobs per worker request of the fleet (default 8, as shipped)")
     parser.add_argument("--plot", action="store_true", help="save docs/img/perf_end_to_end.png")
@@ -111,12 +116,12 @@ def _pairs(args: argparse.Namespace, env: str, runs_dir: Path) -> list[dict[str,
     rows = []
     for pair in range(args.pairs):
         seed = args.seed + pair
-        sides = [lambda s=seed: run_fleet(env, s, args.max_evaluations, args.batch,
-                                          runs_dir, args.fleet_arg),
-                 lambda s=seed: run_deap(env, s, args.max_evaluations)]
+        sides = [lambda s=seed: run_fleet(env, s, args.max_evaluations, args.population,
+                                          args.batch, runs_dir, args.fleet_arg),
+                 lambda s=seed: run_deap(env, s, args.max_evaluations, args.population)]
         for side in sides if pair % 2 == 0 else sides[::-1]:
             row = {"benchmark": "end_to_end", "env": env, "pair": pair,
-                   "budget": args.max_evaluations, **side()}
+                   "budget": args.max_evaluations, "population": args.population, **side()}
             row["evals_per_s"] = row["evaluations"] / row["inner_s"]
             rows.append(row)
             emit(rounded(row), args.json)
@@ -145,7 +150,8 @@ def summary(rows: list[dict[str, Any]], env: str, batch: int) -> dict[str, Any]:
         return statistics.median(values) if values else None
 
     record: dict[str, Any] = {"benchmark": "end_to_end", "summary": True, "env": env,
-                              "batch": batch, "pairs": len(rows) // 2}
+                              "batch": batch, "population": rows[0]["population"],
+                              "pairs": len(rows) // 2}
     for side in ("evofleet", "deap"):
         for key in ("result_s", "wall_s", "inner_s", "evaluations", "evals_per_s"):
             record[f"{side}_median_{key}"] = median(side, key)

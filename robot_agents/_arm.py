@@ -95,6 +95,7 @@ class ArmGeometry:
         self.use_grid = use_grid
         self._boxes = [(r.x0, r.y0, r.x1, r.y1) for r in world.obstacles]
         self._cache: dict[int, ArmObservation] = {}
+        self._wrists: dict[tuple[int, int], tuple[tuple[tuple[float, float], ...], float]] = {}
         self._moves: dict[tuple[int, int], list[ArmObservation | bool | None]] = {}
         self._grid: CollisionGrid | None = None
         # The grid's codes as bytes: indexing bytes gives a plain int, faster than numpy.
@@ -103,17 +104,29 @@ class ArmGeometry:
 
     def points(self, config: Sequence[int]) -> tuple[tuple[float, float], ...]:
         """The four mark positions of ``config``, px."""
+        marks, angle = self._up_to_wrist(config[0], config[1])
+        angle += math.radians(-STEP_DEGREES * (config[2] - 30))
+        x, y = marks[-1]
+        length = self.world.links[2]
+        return (*marks, (x + length * math.cos(angle), y - length * math.sin(angle)))
+
+    def _up_to_wrist(self, shoulder: int, elbow: int
+                     ) -> tuple[tuple[tuple[float, float], ...], float]:
+        """Shoulder, elbow and wrist marks and the forearm's angle, rad: the 60 configurations
+        that differ only in the wrist share them, so they are computed once (the same
+        operations in the same order as for the hand, so every mark is bit for bit the same)."""
+        known = self._wrists.get((shoulder, elbow))
+        if known is not None:
+            return known
         (bx, by), links = self.world.base, self.world.links
-        angle = math.radians(180.0 - STEP_DEGREES * config[0])
-        marks = [(bx, by)]
-        x, y = bx, by
-        for joint, length in enumerate(links):
-            if joint:
-                angle += math.radians(-STEP_DEGREES * (config[joint] - 30))
-            x += length * math.cos(angle)
-            y -= length * math.sin(angle)
-            marks.append((x, y))
-        return tuple(marks)
+        angle = math.radians(180.0 - STEP_DEGREES * shoulder)
+        x, y = bx + links[0] * math.cos(angle), by - links[0] * math.sin(angle)
+        elbow_mark = (x, y)
+        angle += math.radians(-STEP_DEGREES * (elbow - 30))
+        x += links[1] * math.cos(angle)
+        y -= links[1] * math.sin(angle)
+        known = self._wrists[(shoulder, elbow)] = (((bx, by), elbow_mark, (x, y)), angle)
+        return known
 
     def segment_hits(self, a: tuple[float, float], b: tuple[float, float],
                      radius: float = LINK_RADIUS) -> bool:
@@ -222,11 +235,11 @@ class ArmGeometry:
         if self._grid is not None and 0 <= config[0] < N and 0 <= config[1] < N \
                 and 0 <= config[2] < N:
             hit_code, see_code = self._hit_codes[key], self._see_codes[key]
-        obs = ArmObservation(
-            config=(int(config[0]), int(config[1]), int(config[2])), points=marks,
-            hit=self.hits(marks) if hit_code == UNDECIDED else hit_code == YES,
-            see=self.sees(marks[-1]) if see_code == UNDECIDED else see_code == YES,
-            distance=math.hypot(ex - tx, ey - ty))
+        obs = ArmObservation(  # positional: a few hundred thousand are made per run
+            (int(config[0]), int(config[1]), int(config[2])), marks,
+            self.hits(marks) if hit_code == UNDECIDED else hit_code == YES,
+            self.sees(marks[-1]) if see_code == UNDECIDED else see_code == YES,
+            math.hypot(ex - tx, ey - ty))
         self._cache[key] = obs
         return obs
 

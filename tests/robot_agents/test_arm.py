@@ -21,6 +21,7 @@ from robot_agents import (
     World,
     config_index,
     index_config,
+    load_world,
     parse_world,
 )
 
@@ -90,6 +91,29 @@ def test_flat_index_round_trips() -> None:
     for index in (0, 1, 59, 60, 3599, 3600, 215999):
         assert config_index(index_config(index)) == index
     assert index_config(config_index((12, 34, 56))) == (12, 34, 56)
+
+
+def _marks_link_by_link(world: World, config: tuple[int, int, int]
+                        ) -> tuple[tuple[float, float], ...]:
+    (x, y), angle = world.base, math.radians(180.0 - STEP_DEGREES * config[0])
+    marks = [(x, y)]
+    for joint, length in enumerate(world.links):
+        if joint:
+            angle += math.radians(-STEP_DEGREES * (config[joint] - 30))
+        x += length * math.cos(angle)
+        y -= length * math.sin(angle)
+        marks.append((x, y))
+    return tuple(marks)
+
+
+def test_marks_are_bit_for_bit_those_of_a_link_by_link_walk() -> None:
+    # The marks up to the wrist are kept per shoulder and elbow; a mark one ulp off would
+    # change a distance, and so a fitness or a Closer, between two paths that must agree.
+    geometry = ArmGeometry(load_world("E"))
+    rng = np.random.default_rng(3)
+    for config in map(tuple, rng.integers(0, 60, size=(3000, 3)).tolist()):
+        assert geometry.points(config) == _marks_link_by_link(geometry.world, config)
+        assert geometry.points(config) == _marks_link_by_link(geometry.world, config)
 
 
 def test_all_effectors_agree_with_single_configurations() -> None:
