@@ -12,7 +12,8 @@ evaluations each needed are reported next to the times. Every environment is sum
 its own: by default B (start-up dominates) and E (evaluations dominate).
 
     python benchmarks/end_to_end.py --json
-    python benchmarks/end_to_end.py --envs C --pairs 5 --max-evaluations 20000 --batch 32
+    python benchmarks/end_to_end.py --envs E --population 800 --max-evaluations 40000
+    python benchmarks/end_to_end.py --envs C --pairs 5 --max-evaluations 20000 --batch 8
 """
 
 from __future__ import annotations
@@ -34,12 +35,12 @@ from _common import emit, machine, rounded, save_plot
 HERE = Path(__file__).resolve().parent
 
 
-def run_fleet(env: str, seed: int, budget: int, population: int, batch: int, runs_dir: Path,
-              extra: list[str]) -> dict[str, Any]:
+def run_fleet(env: str, seed: int, budget: int, population: int, batch: int | None,
+              runs_dir: Path, extra: list[str]) -> dict[str, Any]:
     argv = [sys.executable, "-m", "evofleet.cli", "up", "--workers", "2", "--listen", "auto",
             "--json", "--quiet", "--env", env, "--seed", str(seed), "--max-evaluations",
-            str(budget), "--population", str(population), "--batch", str(batch),
-            "--runs-dir", str(runs_dir), *extra]
+            str(budget), "--population", str(population), "--runs-dir", str(runs_dir),
+            *([] if batch is None else ["--batch", str(batch)]), *extra]
     summary, result_s, wall = _timed(argv)
     return {"side": "evofleet", "seed": seed, "result_s": result_s, "wall_s": wall,
             "solved": summary["solved"],
@@ -94,8 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--population", type=int, default=200,
                         help="population of both sides (default 200, Table 3's); a larger "
                         "one makes runs longer")
-    parser.add_argument("--batch", type=int, default=8,
-                        help="jobs per worker request of the fleet (default 8, as shipped)")
+    parser.add_argument("--batch", type=int,
+                        help="jobs per worker request of the fleet (default: as shipped, "
+                        "32 for a simulated fleet)")
     parser.add_argument("--plot", action="store_true", help="save docs/img/perf_end_to_end.png")
     parser.add_argument("--fleet-arg", action="append", default=[],
                         help="extra argument for `evofleet up` (repeatable)")
@@ -144,13 +146,13 @@ def plot(rows: list[dict[str, Any]], envs: list[str]) -> None:
     save_plot("end_to_end", draw, "Time to a solution, 2 workers each (2 cores)")
 
 
-def summary(rows: list[dict[str, Any]], env: str, batch: int) -> dict[str, Any]:
+def summary(rows: list[dict[str, Any]], env: str, batch: int | None) -> dict[str, Any]:
     def median(side: str, key: str) -> float | None:
         values = [r[key] for r in rows if r["side"] == side]
         return statistics.median(values) if values else None
 
     record: dict[str, Any] = {"benchmark": "end_to_end", "summary": True, "env": env,
-                              "batch": batch, "population": rows[0]["population"],
+                              "batch": batch or "default", "population": rows[0]["population"],
                               "pairs": len(rows) // 2}
     for side in ("evofleet", "deap"):
         for key in ("result_s", "wall_s", "inner_s", "evaluations", "evals_per_s"):

@@ -25,6 +25,11 @@ from ._common import install_stop_handlers, setup_logging
 
 __all__ = ["register_up"]
 
+SIM_BATCH = 32
+"""Jobs per request of a simulated worker by default."""
+ONLINE_BATCH = 8
+"""Jobs per request of a worker with --online (robot time per evaluation) by default."""
+
 
 def register_up(subparsers: Any) -> None:
     p = subparsers.add_parser("up", help="run a local fleet to the end of one experiment")
@@ -32,7 +37,10 @@ def register_up(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=2, help="simulated workers (default 2)")
     p.add_argument("--listen", default="tcp/127.0.0.1:7447",
                    help="router endpoint (default tcp/127.0.0.1:7447; 'auto' picks a free port)")
-    p.add_argument("--batch", type=int, default=8, help="jobs per worker request")
+    p.add_argument("--batch", type=int,
+                   help=f"jobs per worker request (default {SIM_BATCH}; {ONLINE_BATCH} with "
+                   "--online): a simulated evaluation takes a fraction of a millisecond, so "
+                   "bigger batches spread the messages over more of them")
     p.add_argument("--online", action="store_true",
                    help="evaluate through a memo store started with the fleet, the simulated "
                    "arm treated as a physical robot (every physical or sync move costs robot "
@@ -274,6 +282,7 @@ def _start_children(fleet: _Fleet, args: argparse.Namespace, config: Any,
     """Start the memo store (with --online) and the workers; returns the workers' memo options."""
     memo_argv: list[str] = []
     logs = run_dir / "logs"
+    batch = args.batch if args.batch is not None else ONLINE_BATCH if args.online else SIM_BATCH
     if args.online:
         fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")], logs)
         memo_argv = ["--memo", "--move-s", str(args.move_s), "--memo-entry", args.memo_entry,
@@ -283,7 +292,7 @@ def _start_children(fleet: _Fleet, args: argparse.Namespace, config: Any,
         own = ["--memo-space", worker_id] if args.online and args.memo_per_worker else []
         fleet.worker_ids[f"worker-{index}"] = worker_id
         fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
-                                        "--id", worker_id, "--batch", str(args.batch),
+                                        "--id", worker_id, "--batch", str(batch),
                                         *memo_argv, *own], logs)
     return memo_argv
 
