@@ -44,6 +44,11 @@ NO_FITNESS = -1e9
 RESULT_THREADS = 4
 """Threads answering result hand-ins: the batches of workers that hand in together wait on
 the disk together and share one fdatasync (the result log's group commit)."""
+KNOWN_KEPT = 200_000
+"""Outcomes kept for ``dispatch.reuse_outcomes`` (the oldest go first), programs."""
+REUSED_PER_JOB = 4
+"""Known outcomes told per job a request gets at most: bounds the time a request holds the
+lock when the population is full of copies."""
 
 
 class CoordinatorService:
@@ -64,6 +69,11 @@ class CoordinatorService:
         self._started = time.monotonic()
         self._wall_before = 0.0
         self.counters = {"duplicates": 0, "late": 0, "rejected": 0}
+        self.reused = 0
+        """Evaluations told a known outcome instead of being sent out (reuse_outcomes)."""
+        self._known: dict[tuple[str, ...], tuple[float, int]] | None = (
+            {} if config.dispatch.reuse_outcomes else None)
+        """Program -> (fitness, moves) of the results accepted so far, with reuse_outcomes."""
         self.workers: dict[str, float | None] = {}  # worker -> time it vanished (None: alive)
         self.told_done: set[str] = set()  # workers whose job request was answered 'done'
         self.done_reason: str | None = None
@@ -199,17 +209,47 @@ class CoordinatorService:
         from schemas import Job
 
         jobs: list[Job] = []
-        for _ in range(min(request.max_jobs, self.config.dispatch.max_batch)):
+        wanted = min(request.max_jobs, self.config.dispatch.max_batch)
+        reused: list[dict[str, Any]] = []
+        while len(jobs) < wanted:
             queued = self.ledger.take_queued()
             if queued is None:
                 program = self.strategy.ask()
                 if program is None:
                     break
+                if len(reused) < REUSED_PER_JOB * wanted and self._reuse(program, reused):
+                    if self.strategy.stop_reason() is not None:
+                        break
+                    continue
                 queued = (self.ledger.new_id(), program.tokens)
             job_id, tokens = queued
             self.ledger.lease(job_id, tokens, request.worker, deadline)
             jobs.append(Job(job_id, tokens))
+        # In the result log like any result (a resume replays them); durable with the next
+        # sync, and re-derived, not lost, by a coordinator that stops before.
+        self.log.write(reused)
         return jobs
+
+    def _reuse(self, program: Program, records: list[dict[str, Any]]) -> bool:
+        """Tell ``program``'s known outcome as a new evaluation, if it has one."""
+        known = self._known.get(program.tokens) if self._known is not None else None
+        if known is None:
+            return False
+        fitness, moves = known
+        job_id = self.ledger.new_id()
+        self.ledger.settle(job_id, finished=False)
+        self.strategy.tell(program, fitness)
+        records.append({"job_id": job_id, "program": list(program.tokens), "fitness": fitness,
+                        "worker": "", "moves": moves})
+        self.reused += 1
+        return True
+
+    def _remember(self, program: tuple[str, ...], fitness: float, moves: int) -> None:
+        known = self._known
+        if known is not None and program not in known:
+            known[program] = (fitness, moves)
+            if len(known) > KNOWN_KEPT:
+                del known[next(iter(known))]  # the oldest
 
     def _on_results(self, payload: bytes) -> bytes:
         batch = ResultBatch.decode(payload, issued=self._issued)
@@ -225,6 +265,7 @@ class CoordinatorService:
                     # ResultBatch.decode has validated the tokens (or found them to be the ones
                     # this run issued for the job): no second pass over them
                     self.strategy.tell(Program(result.program), result.fitness)
+                    self._remember(result.program, result.fitness, result.moves)
                     records.append({"job_id": result.job_id, "program": list(result.program),
                                     "fitness": result.fitness, "worker": batch.worker,
                                     "moves": result.moves})
@@ -308,6 +349,7 @@ class CoordinatorService:
         with self._lock:
             state = {"config": _describe(self.config), "strategy": self.strategy.state(),
                      "ledger": self.ledger.state(), "counters": dict(self.counters),
+                     "reused": self.reused,
                      "wall_s": self._wall(), "done_reason": self.done_reason}
             write_checkpoint(self.run_dir, state)
             self.log.truncate()
@@ -317,11 +359,14 @@ class CoordinatorService:
         self.strategy = SteadyState.from_state(state["strategy"], self.config.gp)
         self.ledger = Ledger.from_state(state["ledger"])
         self.counters.update(state["counters"])
+        self.reused = int(state.get("reused", 0))
         self._wall_before = float(state["wall_s"])
         replayed = 0
         for record in ResultLog.read(self.run_dir):
             if self.ledger.settle(record["job_id"], finished=False) == Outcome.ACCEPTED:
-                self.strategy.tell(Program.from_tokens(record["program"]), record["fitness"])
+                program = Program.from_tokens(record["program"])
+                self.strategy.tell(program, record["fitness"])
+                self._remember(program.tokens, record["fitness"], int(record.get("moves", 0)))
                 replayed += 1
         log.info("resumed %s at %d evaluations (%d replayed from the result log)",
                  self.config.run, self.strategy.evaluations, replayed)
@@ -334,7 +379,7 @@ class CoordinatorService:
                 "generations": round(status.generations, 3), "wall_s": round(status.wall_s, 3),
                 "stop_reason": status.stop_reason, "population": status.population,
                 "requeued": status.requeued, "duplicates": status.duplicates,
-                "late": status.late, "rejected": status.rejected,
+                "late": status.late, "rejected": status.rejected, "reused": self.reused,
                 "run_dir": str(self.run_dir)}
 
     def _write_outputs(self) -> None:

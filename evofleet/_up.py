@@ -16,6 +16,7 @@ import multiprocessing as mp
 import sys
 import threading
 import time
+from dataclasses import replace
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -176,6 +177,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         _spawn_children(fleet, args)
         config = run_config_from(args)
+        if not args.online:  # simulated workers: the same program always does the same
+            config = replace(config, dispatch=replace(config.dispatch, reuse_outcomes=True))
         run_dir = args.runs_dir / config.run
         run_dir.mkdir(parents=True, exist_ok=True)
         setup_logging(0, run_dir / "logs" / "coordinator.log")

@@ -50,10 +50,12 @@ def test_the_fleet_ends_once_every_worker_is_told_and_loses_no_result(tmp_path: 
     state = read_checkpoint(run_dir)
     assert len(state["ledger"]["completed"]) == state["strategy"]["evaluations"] == 240
     # Every result a worker computed was handed in and settled: inserted, or counted late
-    # (evaluated while the run was being decided) or as a duplicate.
+    # (evaluated while the run was being decided) or as a duplicate. The simulated fleet
+    # evaluates a program once: copies are told the outcome it had (reused).
     evaluated = [int(n) for n in re.findall(r"worker \S+: (\d+) evaluations", stderr)]
-    assert len(evaluated) == 2
-    assert sum(evaluated) == summary["evaluations"] + summary["late"] + summary["duplicates"]
+    assert len(evaluated) == 2 and summary["reused"] > 0
+    assert sum(evaluated) + summary["reused"] == (summary["evaluations"] + summary["late"]
+                                                  + summary["duplicates"])
     assert (run_dir / "fitness_curve.png").stat().st_size > 1000
     assert json.loads((run_dir / "summary.json").read_text())["evaluations"] == 240
 
