@@ -57,11 +57,12 @@ class DispatchConfig:
     told it is over, s."""
     retry_s: float = 0.05
     """Told to a worker that asks while nothing can be bred yet, s."""
-    reuse_outcomes: bool = False
+    reuse_outcomes: bool | None = None
     """Evaluations are deterministic (simulated robots): a program evaluated before in this
     run is told its known fitness again instead of being sent out. It still counts as an
-    evaluation, so the run goes exactly as if it had been evaluated again. Leave it off where
-    a robot's outcome varies between evaluations."""
+    evaluation, so the run goes as if it had been evaluated again. Leave it off where a
+    robot's outcome varies between evaluations. None: as the launcher decides (on in a
+    simulated ``evofleet up``, off otherwise)."""
 
     def __post_init__(self) -> None:
         for name in ("lease_s", "grace_s", "checkpoint_s", "linger_s", "retry_s"):
@@ -70,7 +71,7 @@ class DispatchConfig:
                 raise ConfigError(f"dispatch.{name} is {value!r}; give seconds in 0..86400")
         if not isinstance(self.max_batch, int) or not 1 <= self.max_batch <= 256:
             raise ConfigError(f"dispatch.max_batch is {self.max_batch!r}; give 1..256")
-        if not isinstance(self.reuse_outcomes, bool):
+        if self.reuse_outcomes is not None and not isinstance(self.reuse_outcomes, bool):
             raise ConfigError(f"dispatch.reuse_outcomes is {self.reuse_outcomes!r}; give true "
                               "or false")
 

@@ -74,6 +74,9 @@ class CoordinatorService:
         self._known: dict[tuple[str, ...], tuple[float, int]] | None = (
             {} if config.dispatch.reuse_outcomes else None)
         """Program -> (fitness, moves) of the results accepted so far, with reuse_outcomes."""
+        self._held_back: list[tuple[str, Program, float, int]] = []
+        """Known outcomes of programs bred since the last hand-in: (job id, program, fitness,
+        moves), told with the next results."""
         self.workers: dict[str, float | None] = {}  # worker -> time it vanished (None: alive)
         self.told_done: set[str] = set()  # workers whose job request was answered 'done'
         self.done_reason: str | None = None
@@ -210,39 +213,46 @@ class CoordinatorService:
 
         jobs: list[Job] = []
         wanted = min(request.max_jobs, self.config.dispatch.max_batch)
-        reused: list[dict[str, Any]] = []
+        reused = 0
         while len(jobs) < wanted:
             queued = self.ledger.take_queued()
             if queued is None:
                 program = self.strategy.ask()
                 if program is None:
                     break
-                if len(reused) < REUSED_PER_JOB * wanted and self._reuse(program, reused):
-                    if self.strategy.stop_reason() is not None:
-                        break
+                if reused < REUSED_PER_JOB * wanted and self._hold_back(program):
+                    reused += 1
                     continue
                 queued = (self.ledger.new_id(), program.tokens)
             job_id, tokens = queued
             self.ledger.lease(job_id, tokens, request.worker, deadline)
             jobs.append(Job(job_id, tokens))
-        # In the result log like any result (a resume replays them); durable with the next
-        # sync, and re-derived, not lost, by a coordinator that stops before.
-        self.log.write(reused)
         return jobs
 
-    def _reuse(self, program: Program, records: list[dict[str, Any]]) -> bool:
-        """Tell ``program``'s known outcome as a new evaluation, if it has one."""
+    def _hold_back(self, program: Program) -> bool:
+        """Keep ``program``'s known outcome, if it has one, to be told with the next results.
+
+        Told at once, copies would join the population ahead of the children still out for
+        evaluation, and a few good programs would fill it; held back for a hand-in, a copy
+        waits about as long as an evaluation would have.
+        """
         known = self._known.get(program.tokens) if self._known is not None else None
         if known is None:
             return False
-        fitness, moves = known
-        job_id = self.ledger.new_id()
-        self.ledger.settle(job_id, finished=False)
-        self.strategy.tell(program, fitness)
-        records.append({"job_id": job_id, "program": list(program.tokens), "fitness": fitness,
-                        "worker": "", "moves": moves})
-        self.reused += 1
+        self._held_back.append((self.ledger.new_id(), program, *known))
         return True
+
+    def _tell_held_back(self, records: list[dict[str, Any]]) -> None:
+        """Tell the known outcomes held back so far (logged like any result)."""
+        for job_id, program, fitness, moves in self._held_back:
+            if self.strategy.stop_reason() is not None:
+                break  # the run is decided: like results that come in late
+            self.ledger.settle(job_id, finished=False)
+            self.strategy.tell(program, fitness)
+            records.append({"job_id": job_id, "program": list(program.tokens),
+                            "fitness": fitness, "worker": "", "moves": moves})
+            self.reused += 1
+        self._held_back.clear()
 
     def _remember(self, program: tuple[str, ...], fitness: float, moves: int) -> None:
         known = self._known
@@ -269,6 +279,7 @@ class CoordinatorService:
                     records.append({"job_id": result.job_id, "program": list(result.program),
                                     "fitness": result.fitness, "worker": batch.worker,
                                     "moves": result.moves})
+            self._tell_held_back(records)
             ticket = self.log.write(records)
             self.counters["duplicates"] += len(lists[Outcome.DUPLICATE])
             self.counters["late"] += len(lists[Outcome.LATE])

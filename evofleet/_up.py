@@ -177,8 +177,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         _spawn_children(fleet, args)
         config = run_config_from(args)
-        if not args.online:  # simulated workers: the same program always does the same
-            config = replace(config, dispatch=replace(config.dispatch, reuse_outcomes=True))
+        if config.dispatch.reuse_outcomes is None:  # simulated workers are deterministic
+            config = replace(config, dispatch=replace(config.dispatch,
+                                                      reuse_outcomes=not args.online))
         run_dir = args.runs_dir / config.run
         run_dir.mkdir(parents=True, exist_ok=True)
         setup_logging(0, run_dir / "logs" / "coordinator.log")
