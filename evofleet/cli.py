@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from . import __version__
@@ -34,6 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # The fleet's processes do no linear algebra, yet numpy's OpenBLAS starts a thread per
+    # core at import: three interpreters starting at once on two cores spend a third of their
+    # import time on it. Set before numpy is imported, inherited by the children.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
