@@ -153,7 +153,7 @@ class ProcessFleet:
         state = read_checkpoint(self.run_dir)
         completed = set(state["ledger"]["completed"])
         rows = [json.loads(line) for path in self.records if path.exists()
-                for line in path.read_text().splitlines() if line]
+                for line in _whole_lines(path)]
         accepted = [row["job_id"] for row in rows if row["ack"] == "accepted"]
         return {"evaluations": int(summary["evaluations"]),
                 "strategy_evaluations": int(state["strategy"]["evaluations"]),
@@ -167,6 +167,17 @@ class ProcessFleet:
                 os.kill(process.pid, signal.SIGCONT)
                 os.kill(process.pid, signal.SIGKILL)
                 process.wait(10)
+
+
+def _whole_lines(path: Path, timeout: float = 5.0) -> list[str]:
+    """The lines of a record file, once it does not end in the middle of one: a worker that
+    is still running (one stopped and continued, handing in late) may be appending."""
+    deadline = time.monotonic() + timeout
+    text = path.read_text()
+    while text and not text.endswith("\n") and time.monotonic() < deadline:
+        time.sleep(0.05)
+        text = path.read_text()
+    return [line for line in text.splitlines() if line]
 
 
 def wait_for_port(endpoint: str, timeout: float = 10.0) -> None:
