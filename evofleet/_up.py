@@ -117,11 +117,19 @@ class _Fleet:
         self.children[name], self._orders[name] = process, theirs
 
     def start(self, name: str, argv: list[str], log_dir: Path) -> None:
-        """Tell the spawned child ``name`` to run ``argv`` (with this fleet's zenoh options)."""
+        """Tell the spawned child ``name`` to run ``argv`` (with this fleet's zenoh options).
+
+        A child that died while importing (its traceback is on stderr) is left for the
+        watch on failed workers to report.
+        """
         orders = self._orders.pop(name)
-        orders.send([*argv, "--log-file", str(log_dir / f"{name}.log"),
-                     "--connect", self.endpoint, "--prefix", self.prefix])
-        orders.close()
+        try:
+            orders.send([*argv, "--log-file", str(log_dir / f"{name}.log"),
+                         "--connect", self.endpoint, "--prefix", self.prefix])
+        except (BrokenPipeError, ConnectionResetError):
+            print(f"evofleet up: {name} exited before it could start", file=sys.stderr)
+        finally:
+            orders.close()
 
     def dismiss_idle(self) -> None:
         """Let every child that was never told a command line exit."""

@@ -13,7 +13,7 @@ import pytest
 
 from coordinator import read_checkpoint
 from evofleet._processfleet import UNREACHABLE_WORLD
-from evofleet._up import _router_session
+from evofleet._up import _Fleet, _router_session
 from schemas import free_endpoint, open_session
 
 pytestmark = pytest.mark.integration
@@ -94,3 +94,15 @@ def test_a_bad_run_file_ends_the_launch_and_the_children_spawned_before_it(
     assert done.returncode == 2, done.stderr[-3000:]
     assert "population" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_child_that_dies_while_importing_is_reported_not_raised(tmp_path: Path) -> None:
+    fleet = _Fleet(free_endpoint(), "evofleet")
+    try:
+        fleet.spawn("worker-0", ("evofleet_no_such_module",))
+        fleet.children["worker-0"].join(60)
+        assert fleet.children["worker-0"].exitcode not in (None, 0)
+        fleet.start("worker-0", ["worker", "--robot", "sim"], tmp_path)
+        assert fleet.workers_failed()
+    finally:
+        fleet.stop()
