@@ -183,11 +183,13 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
 
 def _backend(args: argparse.Namespace, session: Any, worker_id: str) -> Any:
-    from robot_agents import SimArm
-    from workers import MemoBackend, RobotClock, SimBackend
+    from workers import SimBackend
 
     if not args.memo:
         return SimBackend()
+    from robot_agents import SimArm
+    from workers import MemoBackend, RobotClock
+
     clock = RobotClock(move_s=args.move_s, real_time=args.real_time)
     return MemoBackend(session, lambda world: SimArm(world, robot_id=f"sim-{worker_id}"),
                        keys=keys_of(args), journal_dir=args.journal_dir / worker_id,
