@@ -227,6 +227,12 @@ class CoordinatorService:
             job_id, tokens = queued
             self.ledger.lease(job_id, tokens, request.worker, deadline)
             jobs.append(Job(job_id, tokens))
+        if not jobs and self._held_back:
+            # Nothing goes out with them, and there may be nothing out at all (the last of
+            # the initial population a copy): no hand-in would come to tell them.
+            records: list[dict[str, Any]] = []
+            self._tell_held_back(records)
+            self.log.write(records)
         return jobs
 
     def _hold_back(self, program: Program) -> bool:

@@ -17,7 +17,16 @@ from coordinator import (
     ResultLog,
     RunConfig,
 )
-from schemas import Ack, JobBatch, JobRequest, Result, ResultBatch, free_endpoint, open_session
+from schemas import (
+    Ack,
+    JobBatch,
+    JobRequest,
+    Program,
+    Result,
+    ResultBatch,
+    free_endpoint,
+    open_session,
+)
 
 GP = GPConfig(population=20, max_evaluations=600, stagnation_generations=1000.0,
               target_fitness=1001.0)
@@ -113,3 +122,17 @@ def test_a_resumed_run_replays_reused_evaluations_and_knows_their_outcomes(
 def test_reuse_outcomes_must_be_a_boolean() -> None:
     with pytest.raises(ConfigError, match="reuse_outcomes"):
         DispatchConfig(reuse_outcomes="yes")  # type: ignore[arg-type]
+
+
+def test_held_back_outcomes_are_told_when_nothing_goes_out_to_bring_a_hand_in(
+        session: Any, tmp_path: Path) -> None:
+    service = _service(session, tmp_path / "run", reuse=True)
+    for _ in range(5):
+        _round(service, [])
+    known = next(iter(service._known or {}))
+    assert service._hold_back(Program(known))
+    evaluations, reused = service.strategy.evaluations, service.reused
+    # a request for no new jobs (a heartbeat) leases nothing: what was held back is told now
+    service._on_jobs(JobRequest(worker="w1", max_jobs=0).encode())
+    assert service.strategy.evaluations == evaluations + 1
+    assert service.reused == reused + 1 and not service._held_back
