@@ -82,8 +82,13 @@ def _sin(angles: np.ndarray) -> np.ndarray:
 def free_configurations(geometry: ArmGeometry, marks: np.ndarray | None = None) -> np.ndarray:
     """Boolean array over all ``60**3`` configurations: True where the arm does not hit.
 
-    Equal to ``not geometry.observe(index_config(i)).hit`` for every ``i``.
+    Equal to ``not geometry.observe(index_config(i)).hit`` for every ``i``. A geometry with
+    its collision grid answers from the grid (:meth:`ArmGeometry.free_mask`); one without
+    (``use_grid=False``, the reference the grid is checked against) queries pymunk for every
+    link that comes near an obstacle, through the exact ``marks``.
     """
+    if geometry.use_grid:
+        return geometry.free_mask()
     marks = joint_marks(geometry) if marks is None else marks
     w, h = geometry.world.width, geometry.world.height
     xs, ys = marks[..., 0], marks[..., 1]

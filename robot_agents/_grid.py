@@ -109,7 +109,8 @@ def _marks(world: World) -> tuple[Points, Points, Points]:
     """Elbow (60, 1, 1), wrist (60, 60, 1) and end effector (60, 60, 60) positions, px.
 
     These may differ from :meth:`ArmGeometry.points` in the last bits (numpy's cosine, the
-    addition formulas), far below the classification's margin.
+    addition formulas), far below the classification's margin; the exact ones
+    (:func:`robot_agents.joint_marks`, one ``math.cos`` per angle) take twenty times as long.
     """
     steps = np.array([math.radians(-STEP_DEGREES * (p - 30)) for p in range(N)])
     a0 = np.array([math.radians(180.0 - STEP_DEGREES * p) for p in range(N)])[:, None, None]

@@ -91,7 +91,6 @@ class GeometrySource:
         finally:
             self._in_use.release()
 
-
     def _new_runner(self) -> _Runner:
         # The cache may be read directly only while observations are the geometry's own.
         own = self.observe == self.geometry.observe and \
@@ -302,10 +301,9 @@ def _geometry_runner(observe: Callable[[Config], ArmObservation], moves: _Moves)
     :func:`robot_agents.config_index`, and a motor command is one read of its joint's move
     table (:meth:`robot_agents.ArmGeometry.move_table`) at ``key``, so a step made before (by
     any evaluation on the geometry) costs no call, no range test and no index arithmetic. The
-    terminals are made once and every
-    evaluation resets the state. Unless a trace is wanted, a pass that starts in the state of
-    a recent pass (nearly every cycle a program falls into is only a pass or two long) ends the
-    simulation of whole cycles: they are counted, not run.
+    terminals are made once and every evaluation resets the state. Unless a trace is wanted,
+    a pass that starts in the state of a recent pass (nearly every cycle a program falls into
+    is only a pass or two long) ends the simulation of whole cycles: they are counted, not run.
     """
     obs: ArmObservation
     key = 0
