@@ -1,8 +1,8 @@
 """``evofleet up``: a whole local fleet (router, coordinator, N workers) on one machine.
 
 The router (a zenoh session in router mode listening on ``--listen``) and the coordinator run
-in this process; the workers (and, with ``--online``, the memo store) are children started with
-the ``spawn`` context (zenoh sessions are not fork-safe), all at once. Each logs to
+in this process; the workers (and, with ``--online``, the memo store) are children, each a fresh
+interpreter (zenoh sessions are not fork-safe), all started at once. Each logs to
 ``<run_dir>/logs/``, and only the processes started here are ended, by their own handles.
 The run ends as soon as it is decided and every worker has been told; the summary is printed
 before the fitness curve is drawn.
@@ -11,13 +11,13 @@ before the fitness curve is drawn.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import multiprocessing as mp
+import subprocess
 import sys
 import threading
 import time
 from dataclasses import replace
-from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -62,59 +62,30 @@ def register_up(subparsers: Any) -> None:
     p.set_defaults(func=cmd_up)
 
 
-def _child(orders: Connection, warm: tuple[str, ...]) -> None:
-    """Entry point of every spawned child: the same command line as by hand.
-
-    The child imports what its role needs (``warm``) while the launcher is still configuring
-    the run, then waits for its command line on ``orders``; a child sent none (the run never
-    started) exits quietly. A crash is written to the child's own log as well, since its
-    stderr may not be watched.
-    """
-    import importlib
-    import logging
-
-    from .cli import main
-
-    for module in warm:
-        importlib.import_module(module)
-    try:
-        argv = orders.recv()
-    except EOFError:
-        return
-    finally:
-        orders.close()
-    try:
-        code = main(argv)
-    except BaseException:
-        logging.getLogger("evofleet").exception("%s crashed", argv[0])
-        raise
-    sys.exit(code)
-
-
 class _Fleet:
     """The child processes of one local fleet (memo store and workers).
 
     Children are spawned first (:meth:`spawn`), and each is told its command line later
-    (:meth:`start`): a fresh interpreter spends a few hundred milliseconds importing numpy,
-    pymunk and zenoh, and it does so while this process sets the run up.
+    (:meth:`start`): a fresh interpreter spends a few hundred milliseconds importing numpy
+    and zenoh, and it does so while this process sets the run up. Each child is a new
+    interpreter running :mod:`evofleet._child` (no fork: nothing of this process is copied
+    into it), told its command line on its stdin; multiprocessing's spawn would do the same
+    and also start a resource tracker and import this process's main module in every child,
+    which on two cores delays the first jobs by a few tens of milliseconds.
     """
 
     def __init__(self, endpoint: str, prefix: str) -> None:
-        self.ctx = mp.get_context("spawn")
         self.endpoint = endpoint
         self.prefix = prefix
-        self.children: dict[str, mp.process.BaseProcess] = {}
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
         self.worker_ids: dict[str, str] = {}
         """Child name -> the worker id it serves under."""
-        self._orders: dict[str, Connection] = {}
+        self._told: set[str] = set()
 
     def spawn(self, name: str, warm: tuple[str, ...]) -> None:
         """Start child ``name``, importing ``warm``, to be told its command line later."""
-        ours, theirs = self.ctx.Pipe(duplex=False)
-        process = self.ctx.Process(target=_child, args=(ours, warm), name=name, daemon=False)
-        process.start()
-        ours.close()
-        self.children[name], self._orders[name] = process, theirs
+        self.children[name] = subprocess.Popen(
+            [sys.executable, "-m", "evofleet._child", *warm], stdin=subprocess.PIPE)
 
     def start(self, name: str, argv: list[str], log_dir: Path) -> None:
         """Tell the spawned child ``name`` to run ``argv`` (with this fleet's zenoh options).
@@ -122,40 +93,48 @@ class _Fleet:
         A child that died while importing (its traceback is on stderr) is left for the
         watch on failed workers to report.
         """
-        orders = self._orders.pop(name)
+        line = json.dumps([*argv, "--log-file", str(log_dir / f"{name}.log"),
+                           "--connect", self.endpoint, "--prefix", self.prefix])
+        self._told.add(name)
+        orders = self.children[name].stdin
+        assert orders is not None
         try:
-            orders.send([*argv, "--log-file", str(log_dir / f"{name}.log"),
-                         "--connect", self.endpoint, "--prefix", self.prefix])
+            orders.write(line.encode() + b"\n")
+            orders.close()
         except (BrokenPipeError, ConnectionResetError):
             print(f"evofleet up: {name} exited before it could start", file=sys.stderr)
-        finally:
-            orders.close()
 
     def dismiss_idle(self) -> None:
         """Let every child that was never told a command line exit."""
-        for orders in self._orders.values():
-            orders.close()
-        self._orders.clear()
+        for name, process in self.children.items():
+            if name not in self._told and process.stdin and not process.stdin.closed:
+                process.stdin.close()
 
-    def workers(self) -> list[mp.process.BaseProcess]:
+    def workers(self) -> list[subprocess.Popen[bytes]]:
         return [p for name, p in self.children.items() if name.startswith("worker")]
 
     def workers_failed(self) -> bool:
         """No worker is left and at least one of them crashed."""
-        workers = self.workers()
-        return not any(p.is_alive() for p in workers) and any(p.exitcode for p in workers)
+        codes = [p.poll() for p in self.workers()]
+        return None not in codes and any(codes)
 
     def stop(self, timeout: float = 5.0) -> None:
         """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL."""
         self.dismiss_idle()
         deadline = time.monotonic() + timeout
         for process in self.children.values():
-            process.join(max(0.0, deadline - time.monotonic()))
+            _wait(process, deadline - time.monotonic())
         for process in self.children.values():
             for end in (process.terminate, process.kill):
-                if process.is_alive():
+                if process.poll() is None:
                     end()
-                    process.join(timeout)
+                    _wait(process, timeout)
+
+
+def _wait(process: subprocess.Popen[bytes], timeout: float) -> None:
+    """Wait up to ``timeout`` s for ``process`` to exit (at once if it has)."""
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        process.wait(max(0.0, timeout))
 
 
 def _port_free(endpoint: str) -> bool:
@@ -278,7 +257,7 @@ def _let_workers_leave(fleet: _Fleet, told: set[str], timeout: float = 5.0) -> N
         if name.startswith("worker") and fleet.worker_ids.get(name) not in told:
             process.terminate()
     for process in fleet.workers():
-        process.join(max(0.0, deadline - time.monotonic()))
+        _wait(process, deadline - time.monotonic())
 
 
 def _spawn_children(fleet: _Fleet, args: argparse.Namespace) -> None:

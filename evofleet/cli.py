@@ -15,15 +15,28 @@ __all__ = ["build_parser", "main"]
 # (OpenCV, pyserial, ...) inside its command functions, so `evofleet status` starts fast.
 _COMMAND_MODULES = ("evofleet._cmd_fleet", "evofleet._cmd_memo", "evofleet._cmd_emulate",
                     "evofleet._cmd_agent")
+_MODULE_OF = {
+    **dict.fromkeys(("router", "coordinator", "worker", "status", "eval", "up"),
+                    "evofleet._cmd_fleet"),
+    "memo": "evofleet._cmd_memo",
+    "emulate": "evofleet._cmd_emulate",
+    "agent": "evofleet._cmd_agent",
+}
+"""The module that registers each sub-command (a test checks it against the parser)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or with ``argv`` naming a known command only that command's module
+    imported: every process of a local fleet starts with this, and the others' imports are
+    work it would throw away."""
     parser = argparse.ArgumentParser(
         prog="evofleet",
         description="Distributed, asynchronous evolution of robot control programs over zenoh.")
     parser.add_argument("--version", action="version", version=f"evofleet {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in _COMMAND_MODULES:
+    command = next((a for a in argv or () if not a.startswith("-")), None)
+    modules = (_MODULE_OF[command],) if command in _MODULE_OF else _COMMAND_MODULES
+    for name in modules:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
@@ -39,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     # core at import: three interpreters starting at once on two cores spend a third of their
     # import time on it. Set before numpy is imported, inherited by the children.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -35,6 +35,7 @@ from ._errors import (
     WorldFileError,
 )
 from ._grid import GRID_MARGIN, CollisionGrid, classify_grid
+from ._gridcache import CACHE_ENV, GRID_FORMAT, cache_dir, cached_grid, load_cached_grid
 from ._robot import ArmRobot, MotorCommand, Robot, RobotInfo, SimArm
 from ._synthetic import (
     MAX_SYNTHETIC_DOF,
@@ -58,9 +59,11 @@ from ._world import (
 __all__ = [
     "AGENT_DRIVERS",
     "BOARD_PATTERN",
+    "CACHE_ENV",
     "DEFAULT_LINKS",
     "EMULATED_DEVICES",
     "GRID_AFTER_MISSES",
+    "GRID_FORMAT",
     "GRID_MARGIN",
     "LINK_RADIUS",
     "MAX_SYNTHETIC_DOF",
@@ -121,6 +124,8 @@ __all__ = [
     "World",
     "WorldFileError",
     "analyse_cspace",
+    "cache_dir",
+    "cached_grid",
     "calibrate_camera",
     "calibrate_from",
     "camera_source",
@@ -135,6 +140,7 @@ __all__ = [
     "index_config",
     "joint_marks",
     "joint_names",
+    "load_cached_grid",
     "load_or_calibrate",
     "load_servo_map",
     "load_world",

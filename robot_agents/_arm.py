@@ -29,7 +29,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._grid import NO, UNDECIDED, YES, CollisionGrid, classify_grid
+from ._grid import NO, UNDECIDED, YES, CollisionGrid
+from ._gridcache import cached_grid, load_cached_grid
 from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
 
 if TYPE_CHECKING:
@@ -85,9 +86,11 @@ class ArmObservation:
 class ArmGeometry:
     """Exact kinematics and pymunk collision queries for one world, cached per configuration.
 
-    With ``use_grid`` (the default) the collision grid is classified on first need: the first
-    :meth:`learn_move`, :meth:`free_mask`, or the ``GRID_AFTER_MISSES``-th new observation.
-    Without it every new observation asks pymunk (the reference the grid is measured against).
+    With ``use_grid`` (the default) the collision grid is loaded from the grid cache
+    (:mod:`._gridcache`) at the first new observation, or else classified on first need: the
+    first :meth:`learn_move`, :meth:`free_mask`, or the ``GRID_AFTER_MISSES``-th new
+    observation. Without it every new observation asks pymunk (the reference the grid is
+    measured against).
     """
 
     def __init__(self, world: World, *, use_grid: bool = True) -> None:
@@ -228,9 +231,12 @@ class ArmGeometry:
         tx, ty = self.world.target
         ex, ey = marks[-1]
         hit_code = see_code = UNDECIDED
-        if self._grid is None:
+        if self._grid is None and self.use_grid:
             self._misses += 1
-            if self._misses >= GRID_AFTER_MISSES and self.use_grid:
+            cached = load_cached_grid(self.world, LINK_RADIUS) if self._misses == 1 else None
+            if cached is not None:
+                self._adopt(cached)
+            elif self._misses >= GRID_AFTER_MISSES:
                 self.collision_grid()
         if self._grid is not None and 0 <= config[0] < N and 0 <= config[1] < N \
                 and 0 <= config[2] < N:
@@ -245,17 +251,21 @@ class ArmGeometry:
 
     @property
     def has_grid(self) -> bool:
-        """The collision grid has been classified."""
+        """The collision grid has been loaded or classified."""
         return self._grid is not None
 
     def collision_grid(self) -> CollisionGrid:
-        """Hit and sight codes of every configuration (classified once, on the first call)."""
+        """Hit and sight codes of every configuration (from the grid cache, or classified
+        once, on the first call)."""
         if self._grid is None:
-            grid = classify_grid(self.world, LINK_RADIUS)
-            self._hit_codes, self._see_codes = grid.hit.tobytes(), grid.see.tobytes()
-            # Read-only views of those bytes: one copy of the codes, which no reader can change.
-            self._grid = CollisionGrid(hit=np.frombuffer(self._hit_codes, dtype=np.int8),
-                                       see=np.frombuffer(self._see_codes, dtype=np.int8))
+            return self._adopt(cached_grid(self.world, LINK_RADIUS))
+        return self._grid
+
+    def _adopt(self, grid: CollisionGrid) -> CollisionGrid:
+        self._hit_codes, self._see_codes = grid.hit.tobytes(), grid.see.tobytes()
+        # Read-only views of those bytes: one copy of the codes, which no reader can change.
+        self._grid = CollisionGrid(hit=np.frombuffer(self._hit_codes, dtype=np.int8),
+                                   see=np.frombuffer(self._see_codes, dtype=np.int8))
         return self._grid
 
     def all_effectors(self) -> np.ndarray:

@@ -100,8 +100,7 @@ def test_a_child_that_dies_while_importing_is_reported_not_raised(tmp_path: Path
     fleet = _Fleet(free_endpoint(), "evofleet")
     try:
         fleet.spawn("worker-0", ("evofleet_no_such_module",))
-        fleet.children["worker-0"].join(60)
-        assert fleet.children["worker-0"].exitcode not in (None, 0)
+        assert fleet.children["worker-0"].wait(60) != 0
         fleet.start("worker-0", ["worker", "--robot", "sim"], tmp_path)
         assert fleet.workers_failed()
     finally:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from robot_agents import (
+    CACHE_ENV,
     GRID_AFTER_MISSES,
     LINK_RADIUS,
     POSITIONS_PER_JOINT,
@@ -171,7 +172,12 @@ def test_a_link_end_that_overlaps_an_obstacle_corner_hits() -> None:
 
 # --- when the grid is built -------------------------------------------------------------------
 
-def test_a_few_observations_do_not_build_the_grid() -> None:
+@pytest.fixture
+def no_grid_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(CACHE_ENV, "")
+
+
+def test_a_few_observations_do_not_build_the_grid(no_grid_cache: None) -> None:
     geometry = ArmGeometry(load_world("E"))
     for index in range(0, SIZE, SIZE // 20):
         geometry.observe(index_config(index))
@@ -181,7 +187,7 @@ def test_a_few_observations_do_not_build_the_grid() -> None:
     assert not geometry.has_grid
 
 
-def test_many_new_observations_build_the_grid() -> None:
+def test_many_new_observations_build_the_grid(no_grid_cache: None) -> None:
     geometry = ArmGeometry(load_world("E"))
     for index in range(GRID_AFTER_MISSES - 1):
         geometry.observe(index_config(index))
