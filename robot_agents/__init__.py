@@ -11,19 +11,6 @@ from ._arm import (
     config_index,
     index_config,
 )
-from ._cspace import (
-    SOLUTION_PX,
-    CSpaceReport,
-    analyse_cspace,
-    effector_distances,
-    free_configurations,
-    greedy_rollout,
-    joint_marks,
-    neighbours,
-    reachable_configurations,
-    shortest_free_path,
-    solutions,
-)
 from ._errors import (
     CalibrationError,
     JointLimitError,
@@ -34,8 +21,15 @@ from ._errors import (
     VisionError,
     WorldFileError,
 )
-from ._grid import GRID_MARGIN, CollisionGrid, classify_grid
-from ._gridcache import CACHE_ENV, GRID_FORMAT, cache_dir, cached_grid, load_cached_grid
+from ._gridcache import (
+    CACHE_ENV,
+    GRID_FORMAT,
+    GRID_MARGIN,
+    GridCodes,
+    cache_dir,
+    grid_codes,
+    load_cached_codes,
+)
 from ._robot import ArmRobot, MotorCommand, Robot, RobotInfo, SimArm
 from ._synthetic import (
     MAX_SYNTHETIC_DOF,
@@ -87,6 +81,7 @@ __all__ = [
     "DeviceEmulator",
     "EmulatedArm",
     "EmulatedRig",
+    "GridCodes",
     "JointLimitError",
     "JointServo",
     "Maestro",
@@ -125,7 +120,6 @@ __all__ = [
     "WorldFileError",
     "analyse_cspace",
     "cache_dir",
-    "cached_grid",
     "calibrate_camera",
     "calibrate_from",
     "camera_source",
@@ -137,10 +131,11 @@ __all__ = [
     "find_world",
     "free_configurations",
     "greedy_rollout",
+    "grid_codes",
     "index_config",
     "joint_marks",
     "joint_names",
-    "load_cached_grid",
+    "load_cached_codes",
     "load_or_calibrate",
     "load_servo_map",
     "load_world",
@@ -155,9 +150,23 @@ __all__ = [
     "synthetic_primitives",
 ]
 
-# Hardware, cameras and vision load OpenCV and pyserial: imported on first use, so that the
-# simulated robots stay light.
+# Hardware, cameras and vision load OpenCV and pyserial, the grid's classification and the
+# analysis of configuration space numpy: imported on first use, so that the simulated robots
+# stay light.
 _LAZY = {
+    "SOLUTION_PX": "._cspace",
+    "CSpaceReport": "._cspace",
+    "analyse_cspace": "._cspace",
+    "effector_distances": "._cspace",
+    "free_configurations": "._cspace",
+    "greedy_rollout": "._cspace",
+    "joint_marks": "._cspace",
+    "neighbours": "._cspace",
+    "reachable_configurations": "._cspace",
+    "shortest_free_path": "._cspace",
+    "solutions": "._cspace",
+    "CollisionGrid": "._grid",
+    "classify_grid": "._grid",
     "AGENT_DRIVERS": "._agent",
     "AgentArm": "._agent",
     "calibrate_from": "._agent",
@@ -221,6 +230,19 @@ if TYPE_CHECKING:
         collect_board_views,
         find_board,
     )
+    from ._cspace import (
+        SOLUTION_PX,
+        CSpaceReport,
+        analyse_cspace,
+        effector_distances,
+        free_configurations,
+        greedy_rollout,
+        joint_marks,
+        neighbours,
+        reachable_configurations,
+        shortest_free_path,
+        solutions,
+    )
     from ._device_emulators import (
         EMULATED_DEVICES,
         DeviceEmulator,
@@ -237,6 +259,7 @@ if TYPE_CHECKING:
         RigDriver,
         ServoBank,
     )
+    from ._grid import CollisionGrid, classify_grid
     from ._maestro import Maestro
     from ._mjpeg import MjpegServer
     from ._physical import (

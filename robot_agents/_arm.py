@@ -15,8 +15,10 @@ end effector (the hand's tip). A configuration *hits* when a link, as a segment 
 
 pymunk answers each query exactly but costs tens of microseconds. A geometry that learns many
 configurations (an interpreter filling in its move tables, :meth:`ArmGeometry.free_mask`)
-first classifies the whole grid with numpy (:mod:`._grid`, tens of milliseconds) and asks
-pymunk only about the few configurations the classification leaves undecided.
+reads the codes of the whole grid from the grid cache (:mod:`._gridcache`) or classifies it
+with numpy (:mod:`._grid`, tens of milliseconds), and asks pymunk only about the few
+configurations the classification leaves undecided. numpy and pymunk are imported only for
+that: a simulated worker whose grid is in the cache needs neither.
 """
 
 from __future__ import annotations
@@ -27,14 +29,14 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from ._grid import NO, UNDECIDED, YES, CollisionGrid
-from ._gridcache import cached_grid, load_cached_grid
+from ._gridcache import NO, UNDECIDED, YES, GridCodes, grid_codes, load_cached_codes
 from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
 
 if TYPE_CHECKING:
+    import numpy as np
     import pymunk
+
+    from ._grid import CollisionGrid
 
 __all__ = [
     "GRID_AFTER_MISSES",
@@ -101,7 +103,8 @@ class ArmGeometry:
         self._wrists: dict[tuple[int, int], tuple[tuple[tuple[float, float], ...], float]] = {}
         self._moves: dict[tuple[int, int], list[ArmObservation | bool | None]] = {}
         self._grid: CollisionGrid | None = None
-        # The grid's codes as bytes: indexing bytes gives a plain int, faster than numpy.
+        # The grid's codes as bytes (empty until known): indexing bytes gives a plain int,
+        # faster than numpy, and a worker that reads them from the cache never imports numpy.
         self._hit_codes = self._see_codes = b""
         self._misses = 0
 
@@ -204,8 +207,8 @@ class ArmGeometry:
 
     def learn_move(self, joint: int, delta: int, index: int) -> ArmObservation | bool:
         """Fill in (and return) the entry ``index`` of :meth:`move_table`."""
-        if self._grid is None and self.use_grid:
-            self.collision_grid()
+        if not self._hit_codes and self.use_grid:
+            self._adopt(grid_codes(self.world, LINK_RADIUS))
         place = N ** (2 - joint)
         entry: ArmObservation | bool = False
         if index // place % N != (N - 1 if delta > 0 else 0):
@@ -231,14 +234,14 @@ class ArmGeometry:
         tx, ty = self.world.target
         ex, ey = marks[-1]
         hit_code = see_code = UNDECIDED
-        if self._grid is None and self.use_grid:
+        if not self._hit_codes and self.use_grid:
             self._misses += 1
-            cached = load_cached_grid(self.world, LINK_RADIUS) if self._misses == 1 else None
+            cached = load_cached_codes(self.world, LINK_RADIUS) if self._misses == 1 else None
             if cached is not None:
                 self._adopt(cached)
             elif self._misses >= GRID_AFTER_MISSES:
-                self.collision_grid()
-        if self._grid is not None and 0 <= config[0] < N and 0 <= config[1] < N \
+                self._adopt(grid_codes(self.world, LINK_RADIUS))
+        if self._hit_codes and 0 <= config[0] < N and 0 <= config[1] < N \
                 and 0 <= config[2] < N:
             hit_code, see_code = self._hit_codes[key], self._see_codes[key]
         obs = ArmObservation(  # positional: a few hundred thousand are made per run
@@ -252,24 +255,27 @@ class ArmGeometry:
     @property
     def has_grid(self) -> bool:
         """The collision grid has been loaded or classified."""
-        return self._grid is not None
+        return bool(self._hit_codes)
 
     def collision_grid(self) -> CollisionGrid:
-        """Hit and sight codes of every configuration (from the grid cache, or classified
-        once, on the first call)."""
+        """Hit and sight codes of every configuration as numpy arrays (from the grid cache,
+        or classified once, on the first call)."""
+        from ._grid import CollisionGrid
+
+        if not self._hit_codes:
+            self._adopt(grid_codes(self.world, LINK_RADIUS))
         if self._grid is None:
-            return self._adopt(cached_grid(self.world, LINK_RADIUS))
+            # Read-only views of the bytes: one copy of the codes, which no reader can change.
+            self._grid = CollisionGrid.of_codes((self._hit_codes, self._see_codes))
         return self._grid
 
-    def _adopt(self, grid: CollisionGrid) -> CollisionGrid:
-        self._hit_codes, self._see_codes = grid.hit.tobytes(), grid.see.tobytes()
-        # Read-only views of those bytes: one copy of the codes, which no reader can change.
-        self._grid = CollisionGrid(hit=np.frombuffer(self._hit_codes, dtype=np.int8),
-                                   see=np.frombuffer(self._see_codes, dtype=np.int8))
-        return self._grid
+    def _adopt(self, codes: GridCodes) -> None:
+        self._hit_codes, self._see_codes = codes
 
     def all_effectors(self) -> np.ndarray:
         """End-effector positions of all 60**3 configurations, shape (216000, 2), px."""
+        import numpy as np
+
         p = np.arange(N, dtype=np.float64)
         a0 = np.radians(180.0 - STEP_DEGREES * p)[:, None, None]
         a1 = a0 + np.radians(-STEP_DEGREES * (p - 30))[None, :, None]
@@ -281,6 +287,8 @@ class ArmGeometry:
 
     def free_mask(self) -> np.ndarray:
         """Boolean array over all 60**3 configurations: True where the arm does not hit."""
+        import numpy as np
+
         if not self.use_grid:
             return np.fromiter((not self.observe(index_config(i)).hit for i in range(N ** 3)),
                                dtype=bool, count=N ** 3)

@@ -20,6 +20,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from ._gridcache import GRID_MARGIN, NO, UNDECIDED, YES, GridCodes
 from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
 
 __all__ = [
@@ -30,15 +31,6 @@ __all__ = [
     "CollisionGrid",
     "classify_grid",
 ]
-
-NO = 0
-"""Code of a decided False."""
-YES = 1
-"""Code of a decided True."""
-UNDECIDED = 2
-"""Code of a configuration too close to a boundary to decide without the exact query."""
-GRID_MARGIN = 1e-6
-"""Distance from a boundary below which a configuration is left undecided, px."""
 
 N = POSITIONS_PER_JOINT
 
@@ -54,6 +46,12 @@ class CollisionGrid:
     """int8, shape (216000,): the arm hits an obstacle or leaves the image."""
     see: np.ndarray
     """int8, shape (216000,): the end effector sees the target centre."""
+
+    @classmethod
+    def of_codes(cls, codes: GridCodes) -> CollisionGrid:
+        """Read-only views of the codes' bytes (no copy)."""
+        hit, see = codes
+        return cls(hit=np.frombuffer(hit, dtype=np.int8), see=np.frombuffer(see, dtype=np.int8))
 
     def undecided(self) -> np.ndarray:
         """Flat indices of the configurations with either code undecided."""

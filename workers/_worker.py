@@ -57,7 +57,11 @@ class WorkerConfig:
     timeout_s: float = 5.0
     """Timeout of one query, s."""
     idle_s: float = 0.2
-    """Pause when no coordinator answers, s."""
+    """Longest pause when no coordinator answers, s (the pauses start at ``first_idle_s`` and
+    double up to this)."""
+    first_idle_s: float = 0.01
+    """First pause when no coordinator answers, s: a worker started with its coordinator asks
+    again soon after that coordinator begins to serve."""
     exit_when_done: bool = True
     """Leave once the run reports it is over."""
     give_up_s: float = 20.0
@@ -89,12 +93,15 @@ class Worker:
 
     def run(self) -> int:
         """Serve until stopped or the run is over; returns the number of evaluations."""
+        idle = self.config.first_idle_s
         try:
             while not self.stop_event.is_set():
                 batches = self._next_batches()
                 if batches is None:
-                    self.stop_event.wait(self.config.idle_s)
+                    self.stop_event.wait(idle)
+                    idle = min(2 * idle, self.config.idle_s)
                     continue
+                idle = self.config.first_idle_s
                 if self.config.read_ahead and any(b.jobs for b in batches):
                     self._ahead = _ReadAhead(self, batches)
                 if not self._work(batches):

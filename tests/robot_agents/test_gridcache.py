@@ -1,23 +1,25 @@
-"""The grid cache: a grid classified once is loaded after, and a bad file is classified again."""
+"""The grid cache: a grid classified once is read after, and a bad file is classified again."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-import robot_agents._gridcache as gridcache
+import robot_agents._grid as grid_module
 from robot_agents import (
     CACHE_ENV,
     LINK_RADIUS,
     ArmGeometry,
     Rect,
     cache_dir,
-    cached_grid,
     classify_grid,
-    load_cached_grid,
+    grid_codes,
+    load_cached_codes,
     load_world,
 )
 
@@ -37,30 +39,29 @@ def classifications(monkeypatch: pytest.MonkeyPatch) -> list[str]:
         seen.append(world.name)
         return classify_grid(world, radius)
 
-    monkeypatch.setattr(gridcache, "classify_grid", counting)
+    monkeypatch.setattr(grid_module, "classify_grid", counting)
     return seen
 
 
 def _files(cache: Path) -> list[Path]:
-    return sorted(cache.glob("grid-*.npy"))
+    return sorted(cache.glob("grid-*.bin"))
 
 
 def test_a_grid_is_classified_once_then_loaded_equal(cache: Path,
                                                      classifications: list[str]) -> None:
     world = load_world("B")
-    first = cached_grid(world, LINK_RADIUS)
-    second = cached_grid(world, LINK_RADIUS)
+    first = grid_codes(world, LINK_RADIUS)
+    second = grid_codes(world, LINK_RADIUS)
     assert classifications == ["B"]
     assert len(_files(cache)) == 1
-    assert np.array_equal(first.hit, second.hit) and np.array_equal(first.see, second.see)
     fresh = classify_grid(world, LINK_RADIUS)
-    assert np.array_equal(second.hit, fresh.hit) and np.array_equal(second.see, fresh.see)
+    assert first == second == (fresh.hit.tobytes(), fresh.see.tobytes())
 
 
 def test_a_geometry_takes_a_cached_grid_at_its_first_new_observation(
         cache: Path, classifications: list[str]) -> None:
     world = load_world("D")
-    cached_grid(world, LINK_RADIUS)
+    grid_codes(world, LINK_RADIUS)
     geometry = ArmGeometry(world)
     geometry.observe(world.start)
     assert geometry.has_grid and classifications == ["D"]
@@ -70,31 +71,31 @@ def test_a_geometry_takes_a_cached_grid_at_its_first_new_observation(
 
 def test_only_the_geometry_chooses_the_file(cache: Path, classifications: list[str]) -> None:
     world = load_world("C")
-    cached_grid(world, LINK_RADIUS)
-    cached_grid(replace(world, name="renamed", start=(1, 2, 3), steps=7), LINK_RADIUS)
+    grid_codes(world, LINK_RADIUS)
+    grid_codes(replace(world, name="renamed", start=(1, 2, 3), steps=7), LINK_RADIUS)
     assert classifications == ["C"]
     moved = replace(world, obstacles=(*world.obstacles, Rect(10.0, 10.0, 20.0, 20.0)))
-    cached_grid(moved, LINK_RADIUS)
+    grid_codes(moved, LINK_RADIUS)
     assert classifications == ["C", "C"] and len(_files(cache)) == 2
 
 
-@pytest.mark.parametrize("damage", ["truncated", "wrong shape", "codes out of range"])
+@pytest.mark.parametrize("damage", ["truncated", "another version", "a code out of range"])
 def test_a_damaged_file_is_classified_again_and_replaced(
         cache: Path, classifications: list[str], damage: str) -> None:
     world = load_world("E")
-    good = cached_grid(world, LINK_RADIUS)
+    good = grid_codes(world, LINK_RADIUS)
     (path,) = _files(cache)
+    data = path.read_bytes()
     if damage == "truncated":
-        path.write_bytes(path.read_bytes()[:1000])
-    elif damage == "wrong shape":
-        np.save(path, np.zeros((3, 10), np.int8))
+        path.write_bytes(data[:1000])
+    elif damage == "another version":
+        path.write_bytes(data.replace(b"evofleet-grid 1 ", b"evofleet-grid 0 ", 1))
     else:
-        np.save(path, np.full((2, good.hit.size), 7, np.int8))
-    assert load_cached_grid(world, LINK_RADIUS) is None
-    again = cached_grid(world, LINK_RADIUS)
+        path.write_bytes(data[:-1] + b"\x07")
+    assert load_cached_codes(world, LINK_RADIUS) is None
+    assert grid_codes(world, LINK_RADIUS) == good
     assert classifications == ["E", "E"]
-    assert np.array_equal(again.hit, good.hit) and np.array_equal(again.see, good.see)
-    assert load_cached_grid(world, LINK_RADIUS) is not None
+    assert load_cached_codes(world, LINK_RADIUS) == good
 
 
 def test_an_empty_setting_turns_the_cache_off(monkeypatch: pytest.MonkeyPatch,
@@ -102,8 +103,8 @@ def test_an_empty_setting_turns_the_cache_off(monkeypatch: pytest.MonkeyPatch,
     monkeypatch.setenv(CACHE_ENV, "")
     assert cache_dir() is None
     world = load_world("A")
-    cached_grid(world, LINK_RADIUS)
-    cached_grid(world, LINK_RADIUS)
+    grid_codes(world, LINK_RADIUS)
+    grid_codes(world, LINK_RADIUS)
     assert classifications == ["A", "A"]
 
 
@@ -120,6 +121,30 @@ def test_a_cache_that_cannot_be_written_costs_only_the_classification(
     blocker.write_text("not a directory")
     monkeypatch.setenv(CACHE_ENV, str(blocker / "cache"))
     world = load_world("B")
-    grid = cached_grid(world, LINK_RADIUS)
-    assert np.array_equal(grid.hit, classify_grid(world, LINK_RADIUS).hit)
+    hit, _ = grid_codes(world, LINK_RADIUS)
+    assert hit == classify_grid(world, LINK_RADIUS).hit.tobytes()
     assert list(tmp_path.iterdir()) == [blocker]
+
+
+def test_a_simulated_worker_with_its_grid_in_the_cache_never_imports_numpy(
+        cache: Path) -> None:
+    world = load_world("B")
+    grid_codes(world, LINK_RADIUS)
+    script = (
+        "import sys\n"
+        "from robot_agents import load_world\n"
+        "from workers import evaluate, GeometrySource\n"
+        "from robot_agents import ArmGeometry\n"
+        "from schemas import Program\n"
+        "world = load_world('B')\n"
+        "source = GeometrySource(ArmGeometry(world))\n"
+        "program = Program.from_text('(IF-OR HitPT Sp (IF Farther Em Wm) Ep)')\n"
+        "outcome = evaluate(program, source, world.start, world.steps)\n"
+        "assert source.geometry.has_grid\n"
+        "print(outcome.moves, 'numpy' in sys.modules, 'pymunk' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60, env={**os.environ, CACHE_ENV: str(cache)})
+    assert done.returncode == 0, done.stderr
+    moves, numpy_imported, pymunk_imported = done.stdout.split()
+    assert int(moves) > 0
+    assert (numpy_imported, pymunk_imported) == ("False", "False")

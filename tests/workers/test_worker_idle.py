@@ -1,0 +1,45 @@
+"""A worker that finds no coordinator asks again soon, then less and less often."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from schemas import JobBatch
+from workers import SimBackend, Worker, WorkerConfig
+
+
+class _Pauses:
+    """Stands in for the worker's stop event: records each pause and stops after ``count``."""
+
+    def __init__(self, count: int) -> None:
+        self.count = count
+        self.pauses: list[float] = []
+
+    def is_set(self) -> bool:
+        return len(self.pauses) >= self.count
+
+    def wait(self, timeout: float) -> bool:
+        self.pauses.append(timeout)
+        return self.is_set()
+
+
+def test_pauses_without_a_coordinator_start_short_and_double_up_to_idle_s() -> None:
+    worker = Worker(session=Any, backend=SimBackend(),
+                    config=WorkerConfig(worker_id="w", first_idle_s=0.01, idle_s=0.2))
+    pauses = _Pauses(count=8)
+    worker.stop_event = pauses  # type: ignore[assignment]
+    worker._next_batches = lambda: None  # type: ignore[method-assign]
+    worker.run()
+    assert pauses.pauses == [0.01, 0.02, 0.04, 0.08, 0.16, 0.2, 0.2, 0.2]
+
+
+def test_an_answer_starts_the_pauses_again_from_the_first() -> None:
+    worker = Worker(session=Any, backend=SimBackend(),
+                    config=WorkerConfig(worker_id="w", first_idle_s=0.01, idle_s=0.2))
+    pauses = _Pauses(count=5)
+    worker.stop_event = pauses  # type: ignore[assignment]
+    replies: list[list[JobBatch] | None] = [None, None, None, [], None, None]
+    worker._next_batches = lambda: replies.pop(0)  # type: ignore[method-assign]
+    worker._work = lambda batches: True  # type: ignore[method-assign]
+    worker.run()
+    assert pauses.pauses == [0.01, 0.02, 0.04, 0.01, 0.02]
