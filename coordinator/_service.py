@@ -66,6 +66,9 @@ class CoordinatorService:
         self.world_name = Path(config.env).stem
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._wake = threading.Event()
+        """Set when the main loop should look at once (the run decided, a worker told so,
+        stop()) rather than at its next tick."""
         self._started = time.monotonic()
         self._wall_before = 0.0
         self.counters = {"duplicates": 0, "late": 0, "rejected": 0}
@@ -127,13 +130,15 @@ class CoordinatorService:
     def stop(self) -> None:
         """Ask the main loop to end (e.g. on SIGTERM); state is checkpointed first."""
         self._stop.set()
+        self._wake.set()
 
     def _main_loop(self, publisher: zenoh.Publisher,
                    on_progress: Callable[[Status], None] | None) -> None:
         last_checkpoint = last_progress = time.monotonic()
         done_at: float | None = None
         while not self._stop.is_set():
-            time.sleep(0.02)
+            self._wake.wait(0.02)
+            self._wake.clear()
             now = time.monotonic()
             with self._lock:
                 self._expire(now)
@@ -203,6 +208,7 @@ class CoordinatorService:
                 # it asked for work after handing in what it had: nothing of it is in flight
                 # (a worker reading ahead renews the batch it still evaluates)
                 self.told_done.add(request.worker)
+                self._wake.set()
         return JobBatch(run=self.config.run, task=self.config.task, env=self.world_name,
                         world=self.world_text, budget=self._budget(),
                         lease_s=self.config.dispatch.lease_s, jobs=tuple(jobs), retry_s=retry,
@@ -289,6 +295,8 @@ class CoordinatorService:
             ticket = self.log.write(records)
             self.counters["duplicates"] += len(lists[Outcome.DUPLICATE])
             self.counters["late"] += len(lists[Outcome.LATE])
+            if self.done_reason is None and self.strategy.stop_reason() is not None:
+                self._wake.set()  # decided: the workers are told as soon as it is published
         # Durable before it is acknowledged: the reply is sent only after this returns. Out of
         # the lock, so breeding goes on while the disk works, and batches arriving meanwhile
         # share the sync.

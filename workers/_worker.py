@@ -17,6 +17,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import zenoh
 
@@ -29,6 +30,7 @@ from schemas import (
     Result,
     ResultBatch,
     SchemaError,
+    Status,
 )
 
 from ._backends import Backend
@@ -84,6 +86,10 @@ class Worker:
         self.keys = keys or Keys()
         self.stop_event = threading.Event()
         self.tokens: dict[str, zenoh.LivelinessToken] = {}
+        self._progress: dict[str, zenoh.Subscriber[None]] = {}
+        self.decided_runs: set[str] = set()
+        """Runs whose coordinator has published that they are over: a batch of theirs is not
+        evaluated further (its results would only be late)."""
         self.done_runs: set[str] = set()
         self.evaluated = 0
         self.acknowledged = 0
@@ -110,6 +116,8 @@ class Worker:
             self._give_back_read_ahead()
             for token in self.tokens.values():
                 token.undeclare()
+            for subscriber in self._progress.values():
+                subscriber.undeclare()
         return self.evaluated
 
     def _next_batches(self) -> list[JobBatch] | None:
@@ -176,6 +184,8 @@ class Worker:
         if batch.run not in self.tokens:
             self.tokens[batch.run] = self.session.liveliness().declare_token(
                 self.keys.worker(batch.run, self.config.worker_id))
+            self._progress[batch.run] = self.session.declare_subscriber(
+                self.keys.progress(batch.run), partial(self._on_progress, batch.run))
         received = time.monotonic()
         pending = {job.job_id for job in batch.jobs}
         results: list[Result] = []
@@ -183,7 +193,7 @@ class Worker:
         # an evaluated job stays leased to this worker until its result is handed in
         with _Heartbeat(self, batch) as heartbeat:
             for job in batch.jobs:
-                if self.stop_event.is_set():
+                if self.stop_event.is_set() or batch.run in self.decided_runs:
                     break
                 try:
                     results.append(self.backend.evaluate(batch, job))
@@ -202,6 +212,17 @@ class Worker:
             if failure.fatal:
                 self.failed = str(failure)
                 self.stop_event.set()
+
+    def _on_progress(self, run: str, sample: zenoh.Sample) -> None:
+        """A status publication of ``run``'s coordinator (zenoh's thread): note that it is
+        over."""
+        try:
+            status = Status.decode(sample.payload.to_bytes())
+        except SchemaError as exc:
+            log.warning("ignoring a status on %s: %s", sample.key_expr, exc.reason)
+            return
+        if status.state == "done" and status.run == run:
+            self.decided_runs.add(run)
 
     def _release(self, run: str, job_ids: tuple[str, ...]) -> None:
         """Give unfinished jobs back so the coordinator redoes them elsewhere at once."""

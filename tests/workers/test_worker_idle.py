@@ -1,10 +1,12 @@
-"""A worker that finds no coordinator asks again soon, then less and less often."""
+"""A worker that finds no coordinator asks again soon, then less and less often; one that hears
+its run is over stops evaluating it."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 from typing import Any
 
-from schemas import JobBatch
+from schemas import JobBatch, Status
 from workers import SimBackend, Worker, WorkerConfig
 
 
@@ -43,3 +45,34 @@ def test_an_answer_starts_the_pauses_again_from_the_first() -> None:
     worker._work = lambda batches: True  # type: ignore[method-assign]
     worker.run()
     assert pauses.pauses == [0.01, 0.02, 0.04, 0.01, 0.02]
+
+
+@dataclass
+class _Payload:
+    data: bytes
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+@dataclass
+class _Sample:
+    payload: _Payload
+    key_expr: str = "evofleet/r1/progress"
+
+
+_RUNNING = Status(run="r1", task="reaching", env="A", state="running", seed=1, evaluations=5,
+                  generations=0.1, best_fitness=1.0, best_program="Sp", solved=False,
+                  population=50, workers=1, leased=3, queued=0, requeued=0, duplicates=0,
+                  late=0, rejected=0, wall_s=0.5)
+
+
+def test_only_a_done_status_of_its_own_run_marks_a_run_decided() -> None:
+    worker = Worker(session=Any, backend=SimBackend(), config=WorkerConfig(worker_id="w"))
+    hear = worker._on_progress
+    hear("r1", _Sample(_Payload(_RUNNING.encode())))  # type: ignore[arg-type]
+    hear("r1", _Sample(_Payload(b"\x93not a status")))  # type: ignore[arg-type]
+    hear("r1", _Sample(_Payload(replace(_RUNNING, run="r2", state="done").encode())))  # type: ignore[arg-type]
+    assert worker.decided_runs == set()
+    hear("r1", _Sample(_Payload(replace(_RUNNING, state="done").encode())))  # type: ignore[arg-type]
+    assert worker.decided_runs == {"r1"}

@@ -116,3 +116,22 @@ def test_a_stopping_worker_gives_back_the_batch_it_read_ahead(
     assert held == []  # nothing left leased to a worker that is gone
     assert queued >= 4  # the read-ahead batch at least, back in the queue at once
     assert worker.acknowledged == worker.evaluated
+
+
+def test_a_batch_of_a_run_decided_meanwhile_is_left_unevaluated(tmp_path: Path) -> None:
+    # Batches of 16 on a budget of 24: the second hand-in decides the run while the third
+    # batch, read ahead before that, is in hand. The coordinator publishes that the run is
+    # over, and the worker evaluates no more of it (its results would only be late).
+    fleet = Fleet(tmp_path, lease_s=30.0, budget=24)
+    with open_session("router", listen=[fleet.endpoint]), \
+            open_session("client", connect=[fleet.endpoint]) as coordinator_session, \
+            open_session("client", connect=[fleet.endpoint]) as worker_session:
+        service = fleet.serve(coordinator_session)
+        backend = SlowBackend(0.02, service)
+        worker, thread = _start_worker(worker_session, backend, batch=16)
+        thread.join(30)
+        fleet.thread.join(30)
+    assert not thread.is_alive() and fleet.summary is not None
+    assert fleet.summary["stop_reason"] == "budget"
+    assert "ahead" in worker.decided_runs
+    assert 32 <= len(backend.leased_while_evaluating) < 40  # of the 48 it was handed
