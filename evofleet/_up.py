@@ -11,9 +11,7 @@ before the fitness curve is drawn.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import subprocess
 import sys
 import threading
 import time
@@ -21,6 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from ._children import Children, child_names
 from ._cmd_fleet import add_experiment_options, run_config_from
 from ._common import install_stop_handlers, setup_logging
 
@@ -62,81 +61,6 @@ def register_up(subparsers: Any) -> None:
     p.set_defaults(func=cmd_up)
 
 
-class _Fleet:
-    """The child processes of one local fleet (memo store and workers).
-
-    Children are spawned first (:meth:`spawn`), and each is told its command line later
-    (:meth:`start`): a fresh interpreter spends a few hundred milliseconds importing numpy
-    and zenoh, and it does so while this process sets the run up. Each child is a new
-    interpreter running :mod:`evofleet._child` (no fork: nothing of this process is copied
-    into it), told its command line on its stdin; multiprocessing's spawn would do the same
-    and also start a resource tracker and import this process's main module in every child,
-    which on two cores delays the first jobs by a few tens of milliseconds.
-    """
-
-    def __init__(self, endpoint: str, prefix: str) -> None:
-        self.endpoint = endpoint
-        self.prefix = prefix
-        self.children: dict[str, subprocess.Popen[bytes]] = {}
-        self.worker_ids: dict[str, str] = {}
-        """Child name -> the worker id it serves under."""
-        self._told: set[str] = set()
-
-    def spawn(self, name: str, warm: tuple[str, ...]) -> None:
-        """Start child ``name``, importing ``warm``, to be told its command line later."""
-        self.children[name] = subprocess.Popen(
-            [sys.executable, "-m", "evofleet._child", *warm], stdin=subprocess.PIPE)
-
-    def start(self, name: str, argv: list[str], log_dir: Path) -> None:
-        """Tell the spawned child ``name`` to run ``argv`` (with this fleet's zenoh options).
-
-        A child that died while importing (its traceback is on stderr) is left for the
-        watch on failed workers to report.
-        """
-        line = json.dumps([*argv, "--log-file", str(log_dir / f"{name}.log"),
-                           "--connect", self.endpoint, "--prefix", self.prefix])
-        self._told.add(name)
-        orders = self.children[name].stdin
-        assert orders is not None
-        try:
-            orders.write(line.encode() + b"\n")
-            orders.close()
-        except (BrokenPipeError, ConnectionResetError):
-            print(f"evofleet up: {name} exited before it could start", file=sys.stderr)
-
-    def dismiss_idle(self) -> None:
-        """Let every child that was never told a command line exit."""
-        for name, process in self.children.items():
-            if name not in self._told and process.stdin and not process.stdin.closed:
-                process.stdin.close()
-
-    def workers(self) -> list[subprocess.Popen[bytes]]:
-        return [p for name, p in self.children.items() if name.startswith("worker")]
-
-    def workers_failed(self) -> bool:
-        """No worker is left and at least one of them crashed."""
-        codes = [p.poll() for p in self.workers()]
-        return None not in codes and any(codes)
-
-    def stop(self, timeout: float = 5.0) -> None:
-        """Give each child ``timeout`` to finish on its own, then SIGTERM, then SIGKILL."""
-        self.dismiss_idle()
-        deadline = time.monotonic() + timeout
-        for process in self.children.values():
-            _wait(process, deadline - time.monotonic())
-        for process in self.children.values():
-            for end in (process.terminate, process.kill):
-                if process.poll() is None:
-                    end()
-                    _wait(process, timeout)
-
-
-def _wait(process: subprocess.Popen[bytes], timeout: float) -> None:
-    """Wait up to ``timeout`` s for ``process`` to exit (at once if it has)."""
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        process.wait(max(0.0, timeout))
-
-
 def _port_free(endpoint: str) -> bool:
     import socket
 
@@ -160,9 +84,10 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"evofleet up: {endpoint} is in use (another fleet?); pass --listen auto or "
               "another port", file=sys.stderr)
         return 2
-    fleet = _Fleet(endpoint, args.prefix)
+    fleet = Children()
     try:
-        _spawn_children(fleet, args)
+        for name in child_names(args.workers, args.online):
+            fleet.spawn(name)
         config = run_config_from(args)
         if config.dispatch.reuse_outcomes is None:  # simulated workers are deterministic
             config = replace(config, dispatch=replace(config.dispatch,
@@ -186,7 +111,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     return 0 if summary.get("evaluations", 0) > 0 else 1
 
 
-def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Path,
+def _run_fleet(fleet: Children, args: argparse.Namespace, config: Any, run_dir: Path,
                endpoint: str) -> tuple[dict[str, Any], list[Any]] | None:
     """Router and coordinator in this process, memo store and workers as children.
 
@@ -198,7 +123,7 @@ def _run_fleet(fleet: _Fleet, args: argparse.Namespace, config: Any, run_dir: Pa
     (run_dir / "run_options.json").write_text(json.dumps({"workers": args.workers,
                                                           "endpoint": endpoint}) + "\n")
     with _router_session(endpoint) as session:
-        memo_argv = _start_children(fleet, args, config, run_dir)
+        memo_argv = _start_children(fleet, args, config, run_dir, endpoint)
         from coordinator import CoordinatorService
         from schemas import Keys
 
@@ -246,52 +171,47 @@ def _router_session(endpoint: str) -> Any:
                              "use? pass --listen auto") from exc
 
 
-def _let_workers_leave(fleet: _Fleet, told: set[str], timeout: float = 5.0) -> None:
+def _let_workers_leave(fleet: Children, told: set[str], timeout: float = 5.0) -> None:
     """Wait for the workers told the run is over; stop at once those never told.
 
     A worker the coordinator never heard from (it started after the run was decided) holds no
     job and would ask a coordinator that is gone until stopped.
     """
     deadline = time.monotonic() + timeout
-    for name, process in fleet.children.items():
+    for name, process in fleet.processes.items():
         if name.startswith("worker") and fleet.worker_ids.get(name) not in told:
             process.terminate()
-    for process in fleet.workers():
-        _wait(process, deadline - time.monotonic())
+    fleet.wait_for_workers(deadline)
 
 
-def _spawn_children(fleet: _Fleet, args: argparse.Namespace) -> None:
-    """Spawn the memo store (with --online) and the workers, to be started once configured."""
-    if args.online:
-        fleet.spawn("memo", ("memo_store",))
-    for index in range(args.workers):
-        fleet.spawn(f"worker-{index}", ("workers",))
-
-
-def _start_children(fleet: _Fleet, args: argparse.Namespace, config: Any,
-                    run_dir: Path) -> list[str]:
+def _start_children(fleet: Children, args: argparse.Namespace, config: Any, run_dir: Path,
+                    endpoint: str) -> list[str]:
     """Start the memo store (with --online) and the workers; returns the workers' memo options."""
     memo_argv: list[str] = []
     logs = run_dir / "logs"
     batch = args.batch if args.batch is not None else ONLINE_BATCH if args.online else SIM_BATCH
+
+    def start(name: str, argv: list[str]) -> None:
+        fleet.start(name, [*argv, "--log-file", str(logs / f"{name}.log"), "--connect", endpoint,
+                           "--prefix", args.prefix])
+
     if args.online:
-        fleet.start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")], logs)
+        start("memo", ["memo", "serve", "--db", str(run_dir / "memo.sqlite")])
         memo_argv = ["--memo", "--move-s", str(args.move_s), "--memo-entry", args.memo_entry,
                      "--journal-dir", str(run_dir / "journals")]
     for index in range(args.workers):
         worker_id = f"{config.run[:40]}-w{index}"
         own = ["--memo-space", worker_id] if args.online and args.memo_per_worker else []
         fleet.worker_ids[f"worker-{index}"] = worker_id
-        fleet.start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run,
-                                        "--id", worker_id, "--batch", str(batch),
-                                        *memo_argv, *own], logs)
+        start(f"worker-{index}", ["worker", "--robot", "sim", "--run", config.run, "--id",
+                                  worker_id, "--batch", str(batch), *memo_argv, *own])
     return memo_argv
 
 
 class _Watch:
     """Stops the coordinator (it checkpoints first) once every worker has exited, some failed."""
 
-    def __init__(self, fleet: _Fleet, service: Any) -> None:
+    def __init__(self, fleet: Children, service: Any) -> None:
         self.fleet, self.service = fleet, service
         self.fired = False
         self._done = threading.Event()

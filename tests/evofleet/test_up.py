@@ -12,8 +12,9 @@ from typing import Any
 import pytest
 
 from coordinator import read_checkpoint
+from evofleet._children import Children
 from evofleet._processfleet import UNREACHABLE_WORLD
-from evofleet._up import _Fleet, _router_session
+from evofleet._up import _router_session
 from schemas import free_endpoint, open_session
 
 pytestmark = pytest.mark.integration
@@ -97,11 +98,11 @@ def test_a_bad_run_file_ends_the_launch_and_the_children_spawned_before_it(
 
 
 def test_a_child_that_dies_while_importing_is_reported_not_raised(tmp_path: Path) -> None:
-    fleet = _Fleet(free_endpoint(), "evofleet")
+    fleet = Children()
     try:
         fleet.spawn("worker-0", ("evofleet_no_such_module",))
-        assert fleet.children["worker-0"].wait(60) != 0
-        fleet.start("worker-0", ["worker", "--robot", "sim"], tmp_path)
+        assert fleet.processes["worker-0"].wait(60) != 0
+        fleet.start("worker-0", ["worker", "--robot", "sim", "--connect", free_endpoint()])
         assert fleet.workers_failed()
     finally:
         fleet.stop()
