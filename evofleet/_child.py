@@ -29,7 +29,7 @@ def main(warm: list[str]) -> int:
 
     try:
         return run_command(argv)
-    except BaseException:
+    except Exception:  # not SystemExit: a refused command line says why on stderr itself
         logging.getLogger("evofleet").exception("%s crashed", argv[0])
         raise
 

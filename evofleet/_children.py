@@ -101,4 +101,3 @@ def _wait(process: subprocess.Popen[bytes], timeout: float) -> None:
     """Wait up to ``timeout`` s for ``process`` to exit (at once if it has)."""
     with contextlib.suppress(subprocess.TimeoutExpired):
         process.wait(max(0.0, timeout))
-
