@@ -1,7 +1,8 @@
 """The collision grid of :class:`robot_agents.ArmGeometry`: build time, coverage, speed-up.
 
 Per environment: the time to classify all ``60**3`` configurations with numpy (least of a few
-builds), the fraction the classification leaves undecided (those go to pymunk), and the
+builds), the time to read them back from the grid cache (a cache in a temporary directory),
+the fraction the classification leaves undecided (those go to pymunk), and the
 microseconds one new observation costs on the pure pymunk path (``use_grid=False``) and with
 the grid built, over the same fixed-seed sample of distinct configurations, each on a fresh
 geometry. Times are CPU time of this process (``time.process_time``).
@@ -16,7 +17,9 @@ geometry. Times are CPU time of this process (``time.process_time``).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -28,13 +31,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, load_env, machine, rounded
 
 from robot_agents import (
+    CACHE_ENV,
     LINK_RADIUS,
     POSITIONS_PER_JOINT,
     ArmGeometry,
     CollisionGrid,
     World,
     classify_grid,
+    grid_codes,
     index_config,
+    load_cached_codes,
 )
 
 SIZE = POSITIONS_PER_JOINT ** 3
@@ -77,6 +83,26 @@ def full_check(world: World, grid: CollisionGrid) -> dict[str, int]:
     return {"full_decided_agree": agree, "full_decided_disagree": disagree}
 
 
+def cache_read_ms(world: World, repeats: int) -> float:
+    """Least CPU time of ``repeats`` reads of the grid from a cache of its own, ms."""
+    saved = os.environ.get(CACHE_ENV)
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ[CACHE_ENV] = cache
+        try:
+            grid_codes(world, LINK_RADIUS)
+            best = float("inf")
+            for _ in range(repeats):
+                started = time.process_time()
+                assert load_cached_codes(world, LINK_RADIUS) is not None
+                best = min(best, time.process_time() - started)
+        finally:
+            if saved is None:
+                del os.environ[CACHE_ENV]
+            else:
+                os.environ[CACHE_ENV] = saved
+    return 1e3 * best
+
+
 def measure(world: World, observations: int, repeats: int, seed: int,
             full: bool) -> dict[str, Any]:
     grid = classify_grid(world, LINK_RADIUS)
@@ -87,7 +113,7 @@ def measure(world: World, observations: int, repeats: int, seed: int,
     built = build_ms(world, repeats)
     record: dict[str, Any] = {
         "benchmark": "geometry", "env": world.name, "obstacles": len(world.obstacles),
-        "build_ms": built,
+        "build_ms": built, "cache_read_ms": cache_read_ms(world, repeats),
         "undecided_fraction": len(grid.undecided()) / SIZE,
         "hit_undecided": int(np.count_nonzero(grid.hit == CollisionGrid.UNDECIDED)),
         "see_undecided": int(np.count_nonzero(grid.see == CollisionGrid.UNDECIDED)),
