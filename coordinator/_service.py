@@ -261,8 +261,7 @@ class CoordinatorService:
                 break  # the run is decided: like results that come in late
             self.ledger.settle(job_id, finished=False)
             self.strategy.tell(program, fitness)
-            records.append({"job_id": job_id, "program": list(program.tokens),
-                            "fitness": fitness, "worker": "", "moves": moves})
+            records.append(_record(job_id, program.tokens, fitness, "", moves))
             self.reused += 1
         self._held_back.clear()
 
@@ -288,9 +287,8 @@ class CoordinatorService:
                     # this run issued for the job): no second pass over them
                     self.strategy.tell(Program(result.program), result.fitness)
                     self._remember(result.program, result.fitness, result.moves)
-                    records.append({"job_id": result.job_id, "program": list(result.program),
-                                    "fitness": result.fitness, "worker": batch.worker,
-                                    "moves": result.moves})
+                    records.append(_record(result.job_id, result.program, result.fitness,
+                                           batch.worker, result.moves))
             self._tell_held_back(records)
             ticket = self.log.write(records)
             self.counters["duplicates"] += len(lists[Outcome.DUPLICATE])
@@ -414,6 +412,13 @@ class CoordinatorService:
             history = list(self.strategy.best_history)
         write_run_outputs(self.run_dir, self.summary(), history,
                           self.config.gp.population, curve=self.curve)
+
+
+def _record(job_id: str, program: tuple[str, ...], fitness: float, worker: str,
+            moves: int) -> dict[str, Any]:
+    """A result log record of an accepted result (``worker`` "" for a known outcome told)."""
+    return {"job_id": job_id, "program": list(program), "fitness": fitness, "worker": worker,
+            "moves": moves}
 
 
 def _describe(config: RunConfig) -> dict[str, Any]:

@@ -13,8 +13,6 @@ __all__ = ["build_parser", "main"]
 
 # Each module adds its sub-commands with register(subparsers) and keeps heavy imports
 # (OpenCV, pyserial, ...) inside its command functions, so `evofleet status` starts fast.
-_COMMAND_MODULES = ("evofleet._cmd_fleet", "evofleet._cmd_memo", "evofleet._cmd_emulate",
-                    "evofleet._cmd_agent")
 _MODULE_OF = {
     **dict.fromkeys(("router", "coordinator", "worker", "status", "eval", "up"),
                     "evofleet._cmd_fleet"),
@@ -23,6 +21,7 @@ _MODULE_OF = {
     "agent": "evofleet._cmd_agent",
 }
 """The module that registers each sub-command (a test checks it against the parser)."""
+_COMMAND_MODULES = tuple(dict.fromkeys(_MODULE_OF.values()))
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:

@@ -23,14 +23,7 @@ import numpy as np
 from ._gridcache import GRID_MARGIN, NO, UNDECIDED, YES, GridCodes
 from ._world import POSITIONS_PER_JOINT, STEP_DEGREES, World
 
-__all__ = [
-    "GRID_MARGIN",
-    "NO",
-    "UNDECIDED",
-    "YES",
-    "CollisionGrid",
-    "classify_grid",
-]
+__all__ = ["CollisionGrid", "classify_grid"]
 
 N = POSITIONS_PER_JOINT
 

@@ -69,7 +69,23 @@ def cache_dir() -> Path | None:
 
 def load_cached_codes(world: World, link_radius: float) -> GridCodes | None:
     """The codes of ``world``'s grid if they are in the cache and sound, else None."""
+    return _load(_grid_path(world, link_radius))
+
+
+def grid_codes(world: World, link_radius: float) -> GridCodes:
+    """The codes of ``world``'s grid: from the cache, or classified and then kept there."""
     path = _grid_path(world, link_radius)
+    codes = _load(path)
+    if codes is None:
+        from ._grid import classify_grid  # numpy: imported only when a grid is classified
+
+        grid = classify_grid(world, link_radius)
+        codes = grid.hit.tobytes(), grid.see.tobytes()
+        _store(codes, path)
+    return codes
+
+
+def _load(path: Path | None) -> GridCodes | None:
     if path is None:
         return None
     try:
@@ -86,18 +102,6 @@ def load_cached_codes(world: World, link_radius: float) -> GridCodes | None:
                     path)
         return None
     return codes[:_SIZE], codes[_SIZE:]
-
-
-def grid_codes(world: World, link_radius: float) -> GridCodes:
-    """The codes of ``world``'s grid: from the cache, or classified and then kept there."""
-    codes = load_cached_codes(world, link_radius)
-    if codes is None:
-        from ._grid import classify_grid  # numpy: imported only when a grid is classified
-
-        grid = classify_grid(world, link_radius)
-        codes = grid.hit.tobytes(), grid.see.tobytes()
-        _store(codes, _grid_path(world, link_radius))
-    return codes
 
 
 def _grid_path(world: World, link_radius: float) -> Path | None:

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from ._memo_backend import MemoBackend
     from ._memo_source import MEMO_ENTRIES, EvaluationMemo, MemoSource, memo_space_for
 
-_ON_FIRST_USE = {"MemoBackend": "._memo_backend", "MEMO_ENTRIES": "._memo_source",
+_LAZY = {"MemoBackend": "._memo_backend", "MEMO_ENTRIES": "._memo_source",
                  "EvaluationMemo": "._memo_source", "MemoSource": "._memo_source",
                  "memo_space_for": "._memo_source"}
 
@@ -58,10 +58,10 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name not in _ON_FIRST_USE:
+    if name not in _LAZY:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     from importlib import import_module
 
-    value = getattr(import_module(_ON_FIRST_USE[name], __name__), name)
+    value = getattr(import_module(_LAZY[name], __name__), name)
     globals()[name] = value
     return value

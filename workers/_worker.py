@@ -87,10 +87,9 @@ class Worker:
         self.stop_event = threading.Event()
         self.tokens: dict[str, zenoh.LivelinessToken] = {}
         self._progress: dict[str, zenoh.Subscriber[None]] = {}
-        self.decided_runs: set[str] = set()
-        """Runs whose coordinator has published that they are over: a batch of theirs is not
-        evaluated further (its results would only be late)."""
         self.done_runs: set[str] = set()
+        """Runs known to be over, told in a job batch or heard in the coordinator's status: a
+        batch of theirs is not evaluated further (its results would only be late)."""
         self.evaluated = 0
         self.acknowledged = 0
         self.failed: str | None = None
@@ -193,7 +192,7 @@ class Worker:
         # an evaluated job stays leased to this worker until its result is handed in
         with _Heartbeat(self, batch) as heartbeat:
             for job in batch.jobs:
-                if self.stop_event.is_set() or batch.run in self.decided_runs:
+                if self.stop_event.is_set() or batch.run in self.done_runs:
                     break
                 try:
                     results.append(self.backend.evaluate(batch, job))
@@ -222,7 +221,7 @@ class Worker:
             log.warning("ignoring a status on %s: %s", sample.key_expr, exc.reason)
             return
         if status.state == "done" and status.run == run:
-            self.decided_runs.add(run)
+            self.done_runs.add(run)
 
     def _release(self, run: str, job_ids: tuple[str, ...]) -> None:
         """Give unfinished jobs back so the coordinator redoes them elsewhere at once."""

@@ -31,15 +31,20 @@ def test_fast_path_gives_the_general_outcome_and_trace(env: str, budget: int) ->
     geometry = ArmGeometry(world)
     rng = np.random.default_rng(budget)
     for _ in range(60):
-        program = grow(REACHING, 5, rng, root_function=True)
-        fast_trace: list[Config] = []
-        plain_trace: list[Config] = []
-        fast = evaluate(program, GeometrySource(geometry), world.start, budget, fast_trace)
-        plain = evaluate(program, PlainSource(geometry), world.start, budget, plain_trace)
-        assert fast == plain, program.to_text()
-        assert fast_trace == plain_trace, program.to_text()
-        untraced = evaluate(program, GeometrySource(geometry), world.start, budget)
-        assert untraced == plain, program.to_text()
+        assert_fast_path_is_general(grow(REACHING, 5, rng, root_function=True), geometry,
+                                    budget)
+
+
+def assert_fast_path_is_general(program: Program, geometry: ArmGeometry, budget: int) -> None:
+    """The fast path's outcome and trace are the general interpreter's, traced or not."""
+    start = geometry.world.start
+    fast_trace: list[Config] = []
+    plain_trace: list[Config] = []
+    fast = evaluate(program, GeometrySource(geometry), start, budget, fast_trace)
+    plain = evaluate(program, PlainSource(geometry), start, budget, plain_trace)
+    assert fast == plain, program.to_text()
+    assert fast_trace == plain_trace, program.to_text()
+    assert evaluate(program, GeometrySource(geometry), start, budget) == plain, program.to_text()
 
 
 def evolved_programs(world_name: str, seed: int, evaluations: int) -> list[Program]:
@@ -65,13 +70,7 @@ def test_fast_path_gives_the_general_outcome_on_evolved_programs(env: str, seed:
     assert len(programs) > 100
     for budget in (world.steps, 997):
         for program in programs:
-            fast_trace: list[Config] = []
-            plain_trace: list[Config] = []
-            fast = evaluate(program, GeometrySource(geometry), world.start, budget, fast_trace)
-            plain = evaluate(program, PlainSource(geometry), world.start, budget, plain_trace)
-            assert fast == plain, program.to_text()
-            assert fast_trace == plain_trace, program.to_text()
-            assert evaluate(program, GeometrySource(geometry), world.start, budget) == plain
+            assert_fast_path_is_general(program, geometry, budget)
 
 
 @pytest.mark.parametrize("text", ["Sp", "Sm", "Ep", "Em", "Wp", "Wm",

@@ -73,6 +73,6 @@ def test_only_a_done_status_of_its_own_run_marks_a_run_decided() -> None:
     hear("r1", _Sample(_Payload(_RUNNING.encode())))  # type: ignore[arg-type]
     hear("r1", _Sample(_Payload(b"\x93not a status")))  # type: ignore[arg-type]
     hear("r1", _Sample(_Payload(replace(_RUNNING, run="r2", state="done").encode())))  # type: ignore[arg-type]
-    assert worker.decided_runs == set()
+    assert worker.done_runs == set()
     hear("r1", _Sample(_Payload(replace(_RUNNING, state="done").encode())))  # type: ignore[arg-type]
-    assert worker.decided_runs == {"r1"}
+    assert worker.done_runs == {"r1"}

@@ -133,5 +133,5 @@ def test_a_batch_of_a_run_decided_meanwhile_is_left_unevaluated(tmp_path: Path) 
         fleet.thread.join(30)
     assert not thread.is_alive() and fleet.summary is not None
     assert fleet.summary["stop_reason"] == "budget"
-    assert "ahead" in worker.decided_runs
+    assert "ahead" in worker.done_runs
     assert 32 <= len(backend.leased_while_evaluating) < 40  # 52 when it finishes every batch
