@@ -14,6 +14,8 @@ from coordinator import (
     replacement_for,
 )
 
+from .conftest import scripted
+
 
 def _slots(replacement: Replacement, fitnesses: list[float], child: float, count: int,
            draws: Draws) -> list[int]:
@@ -74,6 +76,26 @@ def test_inverse_tournament_loser_odds_follow_the_rank() -> None:
                          minlength=n)
     expected = [((n - i) ** size - (n - i - 1) ** size) / n**size for i in range(n)]
     assert counts / 8000 == pytest.approx(expected, abs=0.02)
+
+
+@pytest.mark.parametrize("drawn, loser", [
+    ((2, 0, 1), 2),  # all tied: the first drawn
+    ((3, 1, 0), 1),  # the fitter one drawn first, then two tied: the first of those
+    ((0, 3, 0), 0),  # drawn twice
+    ((3, 3, 3), 3),  # only the fittest drawn
+])
+def test_an_inverse_tournament_tie_goes_to_the_contestant_drawn_first(
+        drawn: tuple[int, ...], loser: int) -> None:
+    fitnesses = [1.0, 1.0, 1.0, 5.0]
+    draws = scripted(len(fitnesses), *drawn)
+    assert InverseTournament(len(drawn)).slot(fitnesses, 9.0, draws) == loser
+    assert draws.pending() == []  # one draw per contestant, no more
+
+
+def test_an_inverse_tournament_child_equal_to_the_loser_replaces_it() -> None:
+    fitnesses = [4.0, 2.0, 2.0, 3.0]
+    assert InverseTournament(3).slot(fitnesses, 2.0, scripted(4, 0, 2, 1)) == 2
+    assert InverseTournament(3).slot(fitnesses, 1.9, scripted(4, 0, 2, 1)) is None
 
 
 def test_inverse_tournament_of_one_is_uniform_random_replacement() -> None:

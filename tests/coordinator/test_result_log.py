@@ -157,3 +157,18 @@ def test_every_acknowledged_record_is_in_the_log_after_a_kill(tmp_path: Path) ->
         process.wait(10)
     logged = {record["job_id"] for record in ResultLog.read(tmp_path)}
     assert set(acked) <= logged
+
+
+def test_a_log_cut_at_any_byte_of_its_last_record_reads_as_the_records_before(
+        tmp_path: Path) -> None:
+    log = ResultLog(tmp_path)
+    log.append([_record(f"run.0.{serial}") for serial in range(3)])
+    log.append([{**_record("run.0.3"), "program": ["IF", "Sp", "Sp"] * 5}])
+    log.close()
+    data = log.path.read_bytes()
+    last = _record_ends(log.path)["run.0.2"]  # where the last record begins
+    whole = ResultLog.read(tmp_path)
+    assert [r["job_id"] for r in whole] == [f"run.0.{serial}" for serial in range(4)]
+    for cut in range(last, len(data)):  # in its length prefix, then in its body
+        log.path.write_bytes(data[:cut])
+        assert ResultLog.read(tmp_path) == whole[:3], cut

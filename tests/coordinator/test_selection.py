@@ -7,6 +7,8 @@ import pytest
 
 from coordinator import ConfigError, Draws, Tournament
 
+from .conftest import scripted
+
 
 def _frequencies(size: int, fitnesses: list[float], draws: int, seed: int = 3) -> np.ndarray:
     rng = Draws(np.random.default_rng(seed))
@@ -42,6 +44,24 @@ def test_tie_goes_to_the_first_drawn_so_ties_are_spread_evenly() -> None:
     observed = _frequencies(3, [5.0, 5.0, 5.0, 1.0], draws=6_000)
     assert observed[3] == pytest.approx(1 / 64, abs=0.01)  # only when drawn three times
     assert observed[:3] == pytest.approx([(1 - 1 / 64) / 3] * 3, abs=0.02)
+
+
+@pytest.mark.parametrize("drawn, winner", [
+    ((2, 0, 1), 2),  # all tied: the first drawn
+    ((3, 1, 0), 1),  # the worse one drawn first, then two tied: the first of those
+    ((1, 3, 1), 1),  # drawn twice
+    ((3, 3, 3), 3),  # only the worst drawn
+])
+def test_a_tie_goes_to_the_contestant_drawn_first(drawn: tuple[int, ...], winner: int) -> None:
+    fitnesses = [5.0, 5.0, 5.0, 1.0]
+    draws = scripted(len(fitnesses), *drawn)
+    assert Tournament(len(drawn)).select(fitnesses, draws) == winner
+    assert draws.pending() == []  # one draw per contestant, no more
+
+
+def test_a_fitter_contestant_drawn_later_beats_the_tied_ones_before_it() -> None:
+    fitnesses = [2.0, 2.0, 7.0, 7.0, 1.0]
+    assert Tournament(4).select(fitnesses, scripted(5, 0, 1, 3, 2)) == 3
 
 
 def test_larger_tournament_than_population_still_works() -> None:
