@@ -12,7 +12,7 @@ import msgpack
 import pytest
 
 from coordinator import read_checkpoint
-from schemas import ErrorReply, Result, ResultBatch
+from schemas import ErrorReply, Keys, Result, ResultBatch
 
 from .conftest import HARD_WORLD, Processes, read_records, run_status, wait_for, write_run_file
 
@@ -93,8 +93,12 @@ def test_killed_worker_jobs_are_redone(procs: Processes, client: Any) -> None:
                               "--json")
     doomed = procs.start("doomed", "worker", "--run", "kill-worker", "--id", "doomed",
                          "--batch", "16", "--record", str(procs.tmp / "doomed.jsonl"))
-    held = _freeze_holding_leases(procs, doomed, client, "kill-worker")
+    held = _freeze_holding_leases(procs, doomed, client, "kill-worker", "doomed")
     procs.kill(doomed)
+    # Its token gone, its jobs come back after the grace (0.5 s), long before their lease
+    # would end (30 s), and before another worker is there to take them.
+    wait_for(lambda: (s := run_status(client, "kill-worker")) and s.leased == 0, 20,
+             "the killed worker's jobs to be taken back")
     records = [procs.tmp / "doomed.jsonl", procs.tmp / "good.jsonl"]
     procs.start("good", "worker", "--run", "kill-worker", "--id", "good", "--batch", "4",
                 "--record", str(records[1]))
@@ -104,8 +108,17 @@ def test_killed_worker_jobs_are_redone(procs: Processes, client: Any) -> None:
     _assert_ledger_matches_records(procs.tmp / "runs" / "kill-worker", records, summary)
 
 
-def _freeze_holding_leases(procs: Processes, worker: Any, client: Any, run: str) -> int:
-    """SIGSTOP the (only) worker at a moment it holds leases; returns how many it holds."""
+def _freeze_holding_leases(procs: Processes, worker: Any, client: Any, run: str,
+                           worker_id: str) -> int:
+    """SIGSTOP the (only) worker at a moment it holds leases; returns how many it holds.
+
+    The worker declares its liveliness token once its first batch is in: frozen before that,
+    the coordinator could not tell it was gone, and its jobs would come back only at the end
+    of their lease.
+    """
+    token = Keys().worker(run, worker_id)
+    wait_for(lambda: any(r.ok is not None for r in client.liveliness().get(token, timeout=2.0)),
+             30, f"the liveliness token of {worker_id}")
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         procs.kill(worker, signal.SIGSTOP)
