@@ -47,6 +47,7 @@ from memo_store import (  # noqa: E402
     SpaceSpec,
     StoreUnavailableError,
     request,
+    wait_for_store,
 )
 from schemas import (  # noqa: E402
     TransportError,
@@ -61,8 +62,6 @@ pytestmark = pytest.mark.integration
 TEMPLATES = Path(__file__).resolve().parents[2] / "deploy" / "router"
 RUN, OTHER_RUN = "run-a", "run-b"
 USERS = ("coordinator", "memo", "monitor", "worker-1", "worker-2", "agent-arm1")
-SILENCE_S = 0.5
-"""How long a refused put is given to arrive anyway."""
 
 
 @dataclass(frozen=True)
@@ -135,9 +134,19 @@ def observe(session: Any, key: str = "evofleet/**") -> tuple[Inbox, Any]:
     return inbox, session.declare_subscriber(key, inbox)
 
 
-def settle() -> None:
-    """Let fresh declarations reach the router before they are relied on."""
-    time.sleep(0.2)
+def wait_served(fleet: Fleet, *keys: str) -> None:
+    """Wait until the router routes a query on each of ``keys`` to a queryable: fresh
+    declarations reach it a moment after they are made."""
+    for key in keys:
+        wait_until(lambda key=key: bool(answers(fleet.router, key, timeout=0.5)),
+                   f"a queryable on {key}")
+
+
+def wait_delivered(publisher: Any, key: str, inbox: Inbox) -> None:
+    """Put on ``key`` until ``inbox`` has it: a fresh subscription reaches the router a moment
+    after it is made, and a put before that reaches no one."""
+    wait_until(lambda: bool(publisher.put(key, b"new") or inbox.wait_for(key, timeout=0.1)),
+               f"a put on {key} to arrive")
 
 
 # ------------------------------------------------------------------ configs
@@ -206,14 +215,15 @@ def test_a_worker_does_its_job_result_and_memo_queries(fleet: Fleet) -> None:
         stack.enter_context(watch)
         events, subscriber = observe(worker, "evofleet/memo/*/events")
         stack.enter_context(subscriber)
-        settle()
+        memo_queries = memo_keys("arm3.A.ideal.sim", "sim-worker-1")
+        wait_served(fleet, f"evofleet/{RUN}/jobs", f"evofleet/{RUN}/results",
+                    *(key for key, _ in memo_queries))
 
         assert answers(worker, f"evofleet/{RUN}/jobs", b"request") == [b"jobs"]
         assert answers(worker, f"evofleet/{RUN}/results", b"results") == [b"results"]
-        for key, verb in memo_keys("arm3.A.ideal.sim", "sim-worker-1"):
+        for key, verb in memo_queries:
             assert answers(worker, key) == [verb.encode()]
-        memo.put("evofleet/memo/arm3.A.ideal.sim/events", b"new")
-        assert events.wait_for("evofleet/memo/arm3.A.ideal.sim/events")
+        wait_delivered(memo, "evofleet/memo/arm3.A.ideal.sim/events", events)
         stack.enter_context(worker.liveliness().declare_token(f"evofleet/{RUN}/workers/worker-1"))
         assert tokens.wait_for(f"evofleet/{RUN}/workers/worker-1")
 
@@ -244,7 +254,6 @@ def test_a_worker_cannot_reach_another_runs_keys(fleet: Fleet) -> None:
         worker = stack.enter_context(fleet.connect("worker-1"))
         # The router itself answers everything: only the ACL stands between it and the worker.
         stack.enter_context(serve(fleet.router, "evofleet/**", b"router"))
-        settle()
 
         assert answers(worker, f"evofleet/{RUN}/jobs") == [b"router"]  # the control
         assert answers(worker, f"evofleet/{OTHER_RUN}/jobs") == []
@@ -253,19 +262,22 @@ def test_a_worker_cannot_reach_another_runs_keys(fleet: Fleet) -> None:
         stack.enter_context(worker.liveliness().declare_token(
             f"evofleet/{OTHER_RUN}/workers/worker-1"))
         stack.enter_context(worker.liveliness().declare_token(f"evofleet/{RUN}/workers/worker-1"))
-        settle()
-        alive = {str(reply.ok.key_expr) for reply in
-                 fleet.router.liveliness().get("evofleet/**", timeout=1.0) if reply.ok}
-        assert alive == {f"evofleet/{RUN}/workers/worker-1"}
+
+        def alive() -> set[str]:
+            return {str(reply.ok.key_expr) for reply in
+                    fleet.router.liveliness().get("evofleet/**", timeout=1.0) if reply.ok}
+
+        # the refused token was declared first: had it passed, it would be here by now
+        wait_until(lambda: f"evofleet/{RUN}/workers/worker-1" in alive(), "the allowed token")
+        assert alive() == {f"evofleet/{RUN}/workers/worker-1"}
 
 
 def test_a_worker_cannot_publish_progress_or_serve_status(fleet: Fleet) -> None:
     with ExitStack() as stack:
         worker, monitor = (stack.enter_context(fleet.connect(user))
                            for user in ("worker-1", "monitor"))
-        seen, subscriber = observe(fleet.router)
+        seen, subscriber = observe(fleet.router)  # the router's own: at once in place
         stack.enter_context(subscriber)
-        settle()
         stack.enter_context(serve(worker, f"evofleet/{RUN}/status", b"forged status"))
         stack.enter_context(serve(worker, "evofleet/memo/*/lookup", b"forged entries"))
         worker.put(f"evofleet/{RUN}/progress", b"forged progress")
@@ -289,7 +301,8 @@ def test_a_monitor_reads_status_and_memo_stats_only(fleet: Fleet) -> None:
         stack.enter_context(serve(memo, "evofleet/memo/*/lookup", b"lookup"))
         seen, subscriber = observe(fleet.router)
         stack.enter_context(subscriber)
-        settle()
+        wait_served(fleet, *(f"evofleet/{RUN}/{verb}" for verb in ("jobs", "results", "status")),
+                    "evofleet/memo/stats", "evofleet/memo/arm3.A.ideal.sim/lookup")
 
         assert answers(monitor, f"evofleet/{RUN}/status") == [b"status"]
         assert answers(monitor, "evofleet/*/status") == [b"status"]
@@ -299,7 +312,9 @@ def test_a_monitor_reads_status_and_memo_stats_only(fleet: Fleet) -> None:
         assert answers(monitor, "evofleet/memo/arm3.A.ideal.sim/lookup") == []
         monitor.put(f"evofleet/{RUN}/progress", b"forged progress")
         monitor.put("evofleet/memo/stats", b"forged stats")
-        time.sleep(SILENCE_S)
+        # A monitor may put nothing, so its marker is a query: sent after the puts on the same
+        # link, it is answered only once the router has dealt with them.
+        assert answers(monitor, f"evofleet/{RUN}/status") == [b"status"]
         assert seen.keys == []
 
 
@@ -309,7 +324,7 @@ def test_a_coordinator_cannot_serve_another_run(fleet: Fleet) -> None:
         seen, subscriber = observe(fleet.router)
         stack.enter_context(subscriber)
         stack.enter_context(serve(own, f"evofleet/{RUN}/status", b"own"))
-        settle()
+        wait_served(fleet, f"evofleet/{RUN}/status")
         for verb in ("jobs", "results", "status"):
             stack.enter_context(serve(stray, f"evofleet/{OTHER_RUN}/{verb}", b"other"))
         stray.put(f"evofleet/{RUN}/progress", b"sentinel")  # allowed, sent last
@@ -322,9 +337,8 @@ def test_a_coordinator_cannot_serve_another_run(fleet: Fleet) -> None:
 def test_a_robot_agent_uses_its_own_keys_only(fleet: Fleet) -> None:
     with ExitStack() as stack:
         agent = stack.enter_context(fleet.connect("agent-arm1"))
-        seen, subscriber = observe(fleet.router)
+        seen, subscriber = observe(fleet.router)  # the router's own: at once in place
         stack.enter_context(subscriber)
-        settle()
 
         agent.put("evofleet/agents/arm2/state", b"not mine")
         agent.put(f"evofleet/{RUN}/progress", b"not mine")
@@ -348,14 +362,15 @@ def test_a_robot_agent_runs_the_worker_it_hosts(fleet: Fleet) -> None:
         stack.enter_context(watch)
         events, subscriber = observe(agent, "evofleet/memo/*/events")
         stack.enter_context(subscriber)
-        settle()
+        memo_queries = memo_keys("arm3.A.lab.phys", "arm1")
+        wait_served(fleet, f"evofleet/{RUN}/jobs", f"evofleet/{RUN}/results",
+                    *(key for key, _ in memo_queries))
 
         assert answers(agent, f"evofleet/{RUN}/jobs", b"request") == [b"jobs"]
         assert answers(agent, f"evofleet/{RUN}/results", b"results") == [b"results"]
-        for key, verb in memo_keys("arm3.A.lab.phys", "arm1"):
+        for key, verb in memo_queries:
             assert answers(agent, key) == [verb.encode()]
-        memo.put("evofleet/memo/arm3.A.lab.phys/events", b"new")
-        assert events.wait_for("evofleet/memo/arm3.A.lab.phys/events")
+        wait_delivered(memo, "evofleet/memo/arm3.A.lab.phys/events", events)
         for key in (f"evofleet/{RUN}/workers/worker-1", f"evofleet/{OTHER_RUN}/workers/arm1",
                     f"evofleet/{RUN}/workers/arm1", "evofleet/agents/arm1/driver"):
             stack.enter_context(agent.liveliness().declare_token(key))
@@ -378,10 +393,9 @@ def test_a_worker_drives_a_robot_agent(fleet: Fleet) -> None:
         stack.enter_context(serve(agent, "evofleet/agents/arm1/move", b"moved"))
         states, subscriber = observe(worker, "evofleet/agents/arm1/state")
         stack.enter_context(subscriber)
-        settle()
+        wait_served(fleet, "evofleet/agents/arm1/move")
         assert answers(worker, "evofleet/agents/arm1/move", b"command") == [b"moved"]
-        agent.put("evofleet/agents/arm1/state", b"state")
-        assert states.wait_for("evofleet/agents/arm1/state")
+        wait_delivered(agent, "evofleet/agents/arm1/state", states)
 
 
 # ------------------------------------------------------------------ the memo: who may write
@@ -406,7 +420,7 @@ def memo_store(fleet: Fleet, tmp_path: Path) -> Iterator[MemoStorage]:
             MemoService(session, storage, require_registration=True):
         for spec, robot in REGISTERED:
             storage.registry.register(spec.name, robot, "operator@test")
-        settle()
+        wait_for_store(fleet.router)  # its statistics, declared last, answer: all are in place
         for spec in (SIM, PHYS, PHYS_B):
             request(fleet.router, f"evofleet/memo/{spec.name}/open", OpenSpace(spec).encode(),
                     timeout_s=5.0)

@@ -24,12 +24,18 @@ def _obs(client: MemoClient, key: tuple[int, int, int], robot: str = "r1") -> Ob
                                   robot=robot, physical=False)
 
 
-def _wait(predicate: Callable[[], Any], what: str, timeout: float = 5.0) -> None:
+def _eventually(predicate: Callable[[], Any], timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
+            return False
         time.sleep(0.02)
+    return True
+
+
+def _wait(predicate: Callable[[], Any], what: str, timeout: float = 5.0) -> None:
+    if not _eventually(predicate, timeout):
+        raise AssertionError(f"timed out waiting for {what}")
 
 
 def _space_stats(session: Any) -> dict[str, Any]:
@@ -41,11 +47,18 @@ def test_a_second_client_knows_at_once_what_the_first_observed(store: InProcessS
     with open_session("client", connect=[router]) as s1, \
             open_session("client", connect=[router]) as s2, \
             MemoClient(s1, SPACE) as first, MemoClient(s2, SPACE) as second:
-        time.sleep(0.3)  # subscriptions reach the router
+        # An event put before the second's subscription has reached the router reaches no
+        # one: the first records probes until one is announced to the second.
+        for probe in range(50):
+            first.record(_obs(first, (0, 0, probe)))
+            if _eventually(lambda probe=probe: second.peek((0, 0, probe)) is not None,
+                           timeout=0.2):
+                break
+        applied = second.events_applied
         first.record(_obs(first, (4, 5, 6)))
         assert first.pending == 0
         _wait(lambda: second.peek((4, 5, 6)) is not None, "the event")
-        assert second.events_applied == 1 and second.store_lookups == 0
+        assert second.events_applied == applied + 1 and second.store_lookups == 0
         entry = second.get((4, 5, 6))
         assert entry is not None and entry.first_robot == "r1" and entry.points[0] == (4.0, 0.0)
 

@@ -63,18 +63,41 @@ def test_observations_are_acknowledged_and_looked_up(store: InProcessStore, sess
 
 def test_each_new_observation_is_announced_once(store: InProcessStore, session: Any) -> None:
     _open(session, SPACE)
-    events = session.declare_subscriber(KEYS.memo(SPACE.name, "events"),
-                                        zenoh.handlers.FifoChannel(64))
-    time.sleep(0.3)  # let the subscription reach the router before the first put
+    key = KEYS.memo(SPACE.name, "events")
+    events = session.declare_subscriber(key, zenoh.handlers.FifoChannel(64))
+    # Puts before the subscription has reached the router reach no one: the store's session
+    # puts a marker until one arrives.
+    deadline = time.monotonic() + 10.0
+    while _next_payload(events, timeout=0.1) != READY:
+        assert time.monotonic() < deadline, "the subscription never reached the router"
+        store.session.put(key, READY)
     _observe(session, SPACE.name, observation_wire([7, 7, 7], "r1:a"))
     _observe(session, SPACE.name, observation_wire([7, 7, 7], "r1:a"),
              observation_wire([7, 7, 7], "r2:b", robot="r2"))
-    received = [MemoEvent.decode(bytes(events.handler.recv().payload.to_bytes()), SPACE)
-                for _ in range(2)]
-    assert [(e.obs_id, e.entry.count) for e in received] == [("r1:a", 1), ("r2:b", 2)]
-    time.sleep(0.2)
-    assert events.handler.try_recv() is None  # the duplicate announced nothing
+    # The store announces before it acknowledges, on its own session: a marker put there after
+    # the acknowledgement arrives after every announcement of the two observes.
+    store.session.put(key, END)
+    payloads = []
+    while (payload := _next_payload(events, timeout=5.0)) != END:
+        assert payload is not None, "the end marker never arrived"
+        payloads.append(payload)
     events.undeclare()
+    received = [MemoEvent.decode(payload, SPACE) for payload in payloads if payload != READY]
+    assert [(e.obs_id, e.entry.count) for e in received] == [("r1:a", 1), ("r2:b", 2)]
+
+
+READY, END = b"ready", b"end"
+"""Markers put on the events key next to the store's announcements."""
+
+
+def _next_payload(subscriber: Any, timeout: float) -> bytes | None:
+    """The payload of the next sample ``subscriber`` receives within ``timeout`` s, if any."""
+    deadline = time.monotonic() + timeout
+    while (sample := subscriber.handler.try_recv()) is None:
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.005)
+    return bytes(sample.payload.to_bytes())
 
 
 def _stored(session: Any) -> int:

@@ -78,6 +78,18 @@ class EmulatorProcess:
             return dict(json.loads(reply.read()))
 
 
+def ask_until(port: serial.Serial, query: bytes, answer: bytes, timeout: float = 10.0) -> None:
+    """Send ``query`` until the device replies ``answer`` (a move in real time has ended)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        port.write(query)
+        reply = port.read(len(answer))
+        if reply == answer:
+            return
+        assert time.monotonic() < deadline, f"{query!r} still answered {reply!r}"
+        time.sleep(0.02)
+
+
 def _pump(stream: IO[str] | None, lines: queue.Queue[str]) -> None:
     if stream is None:
         return
@@ -203,9 +215,7 @@ def test_ssc32_round_trip_over_the_pty(ssc32: EmulatorProcess) -> None:
         port.write(b"#0P1700#1P1500T400\r")
         port.write(b"Q\r")
         assert port.read(1) == b"+"
-        time.sleep(0.6)
-        port.write(b"Q\r")
-        assert port.read(1) == b"."
+        ask_until(port, b"Q\r", b".")  # the 400 ms move ends
         port.write(b"QP0 QP1\r")
         assert list(port.read(2)) == [170, 150]
     assert ssc32.truth()["config"] == [36, 30, 27]
@@ -252,9 +262,7 @@ def test_maestro_round_trip_over_the_pty(maestro: EmulatorProcess) -> None:
         port.write(bytes([0x84, 0x02, 0x40, 0x1F]))  # to 1000 us: half a second
         port.write(bytes([0x93]))
         assert port.read(1) == b"\x01"
-        time.sleep(0.7)
-        port.write(bytes([0x93]))
-        assert port.read(1) == b"\x00"
+        ask_until(port, bytes([0x93]), b"\x00")  # the half-second move ends
         port.write(bytes([0x12, 0xA1]))  # a stray data byte, then get errors
         assert port.read(2) == bytes([0x10, 0x00])
 

@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from coordinator import grow
-from memo_store import MemoClient, MemoService, MemoStorage, query_stats, segment_cells
+from memo_store import (
+    MemoClient,
+    MemoService,
+    MemoStorage,
+    query_stats,
+    segment_cells,
+    wait_for_store,
+)
 from robot_agents import ArmObservation, Config, RobotStateError, SimArm, parse_world
 from schemas import REACHING, free_endpoint, open_session
 from workers import MEMO_ENTRIES, MemoSource, RobotClock, evaluate, memo_space_for
@@ -64,16 +71,25 @@ class Needed:
         return self.source.move(current, target)
 
 
-@pytest.fixture
-def session(tmp_path: Path) -> Iterator[Any]:
+@pytest.fixture(scope="module")
+def fleet_sessions() -> Iterator[tuple[Any, Any]]:
+    """One router for the module, a session for the stores and one for the clients."""
     endpoint = free_endpoint()
     with open_session("router", listen=[endpoint]), \
             open_session("client", connect=[endpoint]) as store_session, \
             open_session("client", connect=[endpoint]) as client:
-        storage = MemoStorage(tmp_path / "memo.db")
-        with MemoService(store_session, storage):
-            yield client
-        storage.close()
+        yield store_session, client
+
+
+@pytest.fixture
+def session(fleet_sessions: tuple[Any, Any], tmp_path: Path) -> Iterator[Any]:
+    """The client session, with an empty store of the test's own serving."""
+    store_session, client = fleet_sessions
+    storage = MemoStorage(tmp_path / "memo.db")
+    with MemoService(store_session, storage):
+        wait_for_store(client)  # this store, not the last test's: that one is closed
+        yield client
+    storage.close()
 
 
 def _programs(count: int, seed: int) -> list[Any]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +76,13 @@ def _start_worker(session: Any, backend: Backend, batch: int) -> tuple[Worker, t
     return worker, thread
 
 
+def wait_until(predicate: Callable[[], bool], what: str, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
 def test_next_batch_is_leased_and_renewed_while_one_is_evaluated(
         sessions: tuple[Fleet, Any, Any]) -> None:
     fleet, coordinator_session, worker_session = sessions
@@ -85,7 +92,9 @@ def test_next_batch_is_leased_and_renewed_while_one_is_evaluated(
     backend = SlowBackend(0.5, service)
     worker, thread = _start_worker(worker_session, backend, batch=4)
     assert backend.started.wait(20)
-    time.sleep(5.0)
+    # The read-ahead batch is in by the time the first is handed in: it waited 2 s for its
+    # turn, then was evaluated for 2 s more.
+    wait_until(lambda: worker.acknowledged >= 8, "two batches handed in")
     with service._lock:
         expired = service.ledger.requeued
     worker.stop_event.set()
@@ -104,7 +113,7 @@ def test_a_stopping_worker_gives_back_the_batch_it_read_ahead(
     backend = SlowBackend(0.2, service)
     worker, thread = _start_worker(worker_session, backend, batch=4)
     assert backend.started.wait(20)
-    time.sleep(0.5)  # the read-ahead batch is leased by now
+    wait_until(lambda: len(worker.held_ahead("ahead")) == 4, "the read-ahead batch")
     worker.stop_event.set()
     thread.join(20)
     assert not thread.is_alive()
