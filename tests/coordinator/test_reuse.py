@@ -3,7 +3,6 @@ instead of being sent out, and the run goes on as if it had been evaluated."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,19 +23,10 @@ from schemas import (
     Program,
     Result,
     ResultBatch,
-    free_endpoint,
-    open_session,
 )
 
 GP = GPConfig(population=20, max_evaluations=600, stagnation_generations=1000.0,
               target_fitness=1001.0)
-
-
-@pytest.fixture(scope="module")
-def session() -> Iterator[Any]:
-    # The handlers are driven directly; the session is only held by the service.
-    with open_session("peer", listen=[free_endpoint()]) as opened:
-        yield opened
 
 
 def _service(session: Any, run_dir: Path, reuse: bool, resume: bool = False

@@ -10,12 +10,10 @@ from __future__ import annotations
 import shutil
 import struct
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import pytest
 import zenoh
 
 from coordinator import (
@@ -34,8 +32,6 @@ from schemas import (
     Keys,
     Result,
     ResultBatch,
-    free_endpoint,
-    open_session,
 )
 
 RUN = "service"
@@ -45,13 +41,6 @@ MARGIN_S = 0.01
 resolution, far below a lease or the grace."""
 GP = GPConfig(population=20, max_evaluations=200, stagnation_generations=1000.0,
               target_fitness=1001.0)
-
-
-@pytest.fixture(scope="module")
-def session() -> Iterator[Any]:
-    # The handlers are driven directly; the session is only held by the service.
-    with open_session("peer", listen=[free_endpoint()]) as opened:
-        yield opened
 
 
 def _service(session: Any, run_dir: Path, resume: bool = False) -> CoordinatorService:
