@@ -46,7 +46,7 @@ def tear_the_result_log(run_dir: Path) -> None:
     one more record (never acknowledged) after the complete ones."""
     log = ResultLog(run_dir)
     size = log.path.stat().st_size
-    log.append([{"job_id": "faulty.0.999999", "program": ["Sp"], "fitness": 1.0,
+    log.append([{"job_id": f"{run_dir.name}.0.999999", "program": ["Sp"], "fitness": 1.0,
                  "worker": "w0", "moves": 0}])
     log.close()
     os.truncate(log.path, (size + log.path.stat().st_size) // 2)

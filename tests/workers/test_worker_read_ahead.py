@@ -92,8 +92,8 @@ def test_next_batch_is_leased_and_renewed_while_one_is_evaluated(
     backend = SlowBackend(0.5, service)
     worker, thread = _start_worker(worker_session, backend, batch=4)
     assert backend.started.wait(20)
-    # The read-ahead batch is in by the time the first is handed in: it waited 2 s for its
-    # turn, then was evaluated for 2 s more.
+    # Eight acknowledged: the read-ahead batch is handed in too, having waited 2 s for its
+    # turn and been evaluated for 2 s more, each longer than its 1.5 s lease.
     wait_until(lambda: worker.acknowledged >= 8, "two batches handed in")
     with service._lock:
         expired = service.ledger.requeued
