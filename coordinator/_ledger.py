@@ -5,6 +5,8 @@ reused even for jobs handed out after the last checkpoint of a crashed coordinat
 A result is accepted once per job id, whichever worker sends it first; every later copy is a
 duplicate. Leases end at their deadline unless renewed, or when their worker's liveliness
 token has been gone longer than the grace period; their jobs then go back to the queue.
+A job a worker gives back (it could not evaluate it) is never leased to that worker again:
+another worker takes it, and the worker that gave it back gets other jobs meanwhile.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ class Ledger:
         self.leases: dict[str, Lease] = {}
         self.completed: set[str] = set()
         self.requeued = 0
+        self.given_back: dict[str, set[str]] = {}
+        """Workers that gave each open job back: it is not leased to them again."""
 
     def new_id(self) -> str:
         self.serial += 1
@@ -63,13 +67,22 @@ class Ledger:
     def lease(self, job_id: str, program: tuple[str, ...], worker: str, deadline: float) -> None:
         self.leases[job_id] = Lease(job_id, program, worker, deadline)
 
-    def take_queued(self) -> tuple[str, tuple[str, ...]] | None:
-        """The oldest requeued job that is still open, if any."""
+    def take_queued(self, worker: str = "") -> tuple[str, tuple[str, ...]] | None:
+        """The oldest requeued job that is still open and that ``worker`` has not given back,
+        if any (the jobs it gave back stay queued, in order, for other workers)."""
+        skipped: list[tuple[str, tuple[str, ...]]] = []
+        found = None
         while self.queue:
             job_id, program = self.queue.popleft()
-            if job_id not in self.completed and job_id not in self.leases:
-                return job_id, program
-        return None
+            if job_id in self.completed or job_id in self.leases:
+                continue
+            if worker in self.given_back.get(job_id, ()):
+                skipped.append((job_id, program))
+                continue
+            found = job_id, program
+            break
+        self.queue.extendleft(reversed(skipped))
+        return found
 
     def renew(self, worker: str, job_ids: tuple[str, ...], deadline: float) -> int:
         """Extend the leases ``worker`` holds among ``job_ids``; returns how many."""
@@ -89,6 +102,7 @@ class Ledger:
             if lease is not None and lease.worker == worker:
                 del self.leases[job_id]
                 self.queue.append((job_id, lease.program))
+                self.given_back.setdefault(job_id, set()).add(worker)
                 released += 1
         self.requeued += released
         return released
@@ -101,6 +115,7 @@ class Ledger:
             return Outcome.LATE
         self.completed.add(job_id)
         self.leases.pop(job_id, None)
+        self.given_back.pop(job_id, None)
         return Outcome.ACCEPTED
 
     def requeue_where(self, expired: float | None = None, worker: str | None = None) -> int:

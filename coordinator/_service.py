@@ -221,7 +221,7 @@ class CoordinatorService:
         wanted = min(request.max_jobs, self.config.dispatch.max_batch)
         reused = 0
         while len(jobs) < wanted:
-            queued = self.ledger.take_queued()
+            queued = self.ledger.take_queued(request.worker)
             if queued is None:
                 program = self.strategy.ask()
                 if program is None:

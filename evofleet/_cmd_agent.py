@@ -10,12 +10,8 @@ agent of the same name elsewhere is refused.
 
 The servos are stopped on any failure, on SIGINT/SIGTERM and at exit. When the controller or the
 camera fails during a job, the job is handed back to the coordinator (another worker redoes it),
-nothing the job observed is written to the memo, and the agent exits with status 1.
-
-    evofleet emulate ssc32                  # prints serial, camera and calibration addresses
-    evofleet agent --driver ssc32 --port /dev/pts/7 --camera http://127.0.0.1:40123/camera.mjpg \\
-        --calibrate-from http://127.0.0.1:40123/calibration.mjpg --calibration cam.json \\
-        --space arm3.lab --world A --connect tcp/127.0.0.1:7447
+nothing the job observed is written to the memo, and the agent exits with status 1. When the run
+is over the agent ends the evaluation under way between two moves and exits with status 0.
 """
 
 from __future__ import annotations
@@ -30,28 +26,54 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ._common import add_zenoh_options, connect, install_stop_handlers, keys_of, setup_logging
+from ._common import (
+    VERBOSE_HELP,
+    add_zenoh_options,
+    connect,
+    install_stop_handlers,
+    keys_of,
+    setup_logging,
+)
 
-__all__ = ["agent_driver_key", "default_agent_id", "register"]
+__all__ = ["AGENT_EXAMPLE", "agent_driver_key", "default_agent_id", "register"]
 
 log = logging.getLogger("evofleet.agent")
+
+DESCRIPTION = """\
+Attach one physical arm (a serial servo controller and a camera looking down on it) to a
+running fleet: the agent pulls jobs from the run's coordinator and evaluates them on the arm
+through the shared memo, one at a time. The servos are stopped on any failure, on Ctrl-C and
+at exit. Exit status: 0 when the run is over or a signal stopped the agent, 1 when the robot
+failed (the job is handed back), 2 for bad arguments, a port or agent id in use, or a
+calibration that does not load."""
+
+AGENT_EXAMPLE = """\
+evofleet agent --driver ssc32 --port /dev/pts/7 \\
+    --camera http://127.0.0.1:40123/camera.mjpg \\
+    --calibrate-from http://127.0.0.1:40123/calibration.mjpg --calibration-interval 0 \\
+    --calibration camera.json --world A --space arm3.lab --run lab \\
+    --move-ms 100 --reset-ms 300"""
+"""The README's walkthrough command, with the addresses ``evofleet emulate ssc32`` printed."""
 
 
 def register(subparsers: Any) -> None:
     """Add ``agent`` to the ``evofleet`` command's subparsers."""
     p = subparsers.add_parser(
         "agent", help="attach a physical arm (serial servo controller + camera) to the fleet",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example, with the addresses `evofleet emulate ssc32` printed:\n\n"
+        + "\n".join("  " + line for line in AGENT_EXAMPLE.splitlines()))
     robot = p.add_argument_group("robot")
-    robot.add_argument("--driver", choices=("ssc32", "maestro"),
+    robot.add_argument("--driver", choices=_drivers(),
                        help="servo controller: Lynxmotion SSC-32/SSC-32U or Pololu Maestro")
     robot.add_argument("--port", metavar="DEV", help="the controller's serial port")
     robot.add_argument("--baud", type=int, help="baud rate (default 115200)")
     robot.add_argument("--servo-map", metavar="FILE", type=Path,
                        help="servo calibration JSON (default: channels 0, 1, 2 = shoulder, "
-                       "elbow, wrist; 1500 us at position 30, 100/3 us per position)")
+                       "elbow, wrist; 1500 µs at position 30, 100/3 µs per position)")
     robot.add_argument("--camera", metavar="INDEX|URL",
-                       help="camera device index or stream URL for cv2.VideoCapture")
+                       help="camera device index (0 = /dev/video0) or stream URL for "
+                       "cv2.VideoCapture")
     robot.add_argument("--calibration", metavar="FILE", type=Path,
                        help="camera calibration JSON: loaded, or written by --calibrate-from")
     robot.add_argument("--calibrate-from", metavar="INDEX|URL",
@@ -66,7 +88,8 @@ def register(subparsers: Any) -> None:
                        help="the arm's environment: A..E or a .world file (default A); jobs "
                        "of another environment are refused")
     robot.add_argument("--move-ms", type=float, default=1000.0,
-                       help="duration of one servo move, ms (default 1000)")
+                       help="duration of one servo move, ms (default 1000, as the seed's arm: "
+                       "an evaluation then takes about a minute; 100 for the emulator)")
     robot.add_argument("--reset-ms", type=float, default=2000.0,
                        help="duration of the move to the start configuration, ms (default 2000)")
     robot.add_argument("--vision-retries", type=int, default=3,
@@ -83,11 +106,18 @@ def register(subparsers: Any) -> None:
                       "./journals)")
     work.add_argument("--record", metavar="FILE",
                       help="append a JSON line per acknowledged result to FILE")
-    p.add_argument("--json", action="store_true", help="print the closing summary as JSON")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("--json", action="store_true",
+                   help="print the closing summary as one JSON line on stdout")
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(p)
     p.set_defaults(func=cmd_agent)
+
+
+def _drivers() -> tuple[str, ...]:
+    from robot_agents import AGENT_DRIVERS
+
+    return tuple(AGENT_DRIVERS)
 
 
 def default_agent_id(port: str) -> str:
@@ -108,7 +138,7 @@ def _fail(message: str) -> int:
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    from robot_agents import camera_source, load_or_calibrate
+    from robot_agents import camera_source
 
     setup_logging(args.verbose, args.log_file)
     if args.camera is None and not args.calibrate_only:
@@ -117,10 +147,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     if args.calibrate_only:
         if source is None or args.calibration is None:
             return _fail("--calibrate-only needs --calibrate-from and --calibration")
-        calibration = load_or_calibrate(args.calibration, source,
-                                        interval_s=args.calibration_interval)
-        print(f"camera calibrated: {calibration.views} views, rms {calibration.rms_px:.3f} px, "
-              f"class {calibration.calibration_class}; saved to {args.calibration}")
+        _calibration(args, source)
         return 0
     if not args.driver or not args.port:
         return _fail("give --driver ssc32|maestro and --port DEV")
@@ -130,8 +157,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         if _token_held(session, key):
             return _fail(f"agent {agent_id} already drives its robot ({key} is held); stop it "
                          "first, or give this agent another --id")
-        calibration = load_or_calibrate(args.calibration, source,
-                                        interval_s=args.calibration_interval)
+        calibration = _calibration(args, source)
         arm = _open_arm(args, agent_id, calibration)
         token = session.liveliness().declare_token(key)
         try:
@@ -140,6 +166,23 @@ def cmd_agent(args: argparse.Namespace) -> int:
             arm.close()
             atexit.unregister(arm.driver.stop)
             token.undeclare()
+
+
+def _calibration(args: argparse.Namespace, source: int | str | None) -> Any:
+    """The camera's calibration, made from ``source`` or loaded; says which and how good."""
+    from robot_agents import load_or_calibrate
+
+    if source is not None:
+        print(f"calibrating the camera from {source} (a chessboard of 9 x 6 inner corners at "
+              "many poses) ...", file=sys.stderr, flush=True)
+    calibration = load_or_calibrate(args.calibration, source,
+                                    interval_s=args.calibration_interval)
+    where = (f"saved to {args.calibration}" if source is not None and args.calibration
+             else f"loaded from {args.calibration}" if source is None else "not saved")
+    quality = "good" if calibration.rms_px < 0.5 else "recalibrate: above 0.5 px is poor"
+    print(f"camera calibration: {calibration.views} views, reprojection error "
+          f"{calibration.rms_px:.3f} px ({quality}), {where}", file=sys.stderr, flush=True)
+    return calibration
 
 
 def _token_held(session: Any, key: str) -> bool:
@@ -176,7 +219,7 @@ def _open_arm(args: argparse.Namespace, agent_id: str, calibration: Any) -> Any:
 def _serve(args: argparse.Namespace, session: Any, agent_id: str, arm: Any) -> int:
     """Host the worker until the run ends, a signal comes or the arm fails."""
     from robot_agents import same_workspace
-    from workers import EvaluationFailed, MemoBackend, RobotClock, Worker, WorkerConfig
+    from workers import EvaluationFailed, RobotClock, Worker, WorkerConfig
 
     def robot_for(world: Any) -> Any:
         if not same_workspace(world, arm.world):
@@ -185,13 +228,16 @@ def _serve(args: argparse.Namespace, session: Any, agent_id: str, arm: Any) -> i
                                    "the run's --world")
         return arm
 
-    backend = MemoBackend(session, robot_for, keys=keys_of(args),
-                          journal_dir=args.journal_dir / agent_id,
-                          clock=RobotClock(move_s=args.move_ms / 1000.0), space=args.space)
-    # one job at a time: a physical evaluation is long, the other jobs are better elsewhere
-    config = WorkerConfig(worker_id=agent_id, run=args.run, batch=1,
+    backend = _progress_backend()(session, robot_for, keys=keys_of(args),
+                                  journal_dir=args.journal_dir / agent_id,
+                                  clock=RobotClock(move_s=args.move_ms / 1000.0),
+                                  space=args.space)
+    # one job at a time, none read ahead: a physical evaluation is long, the other jobs are
+    # better done by other workers meanwhile
+    config = WorkerConfig(worker_id=agent_id, run=args.run, batch=1, read_ahead=False,
                           exit_when_done=not args.stay, record=args.record)
-    worker = Worker(session, backend, config, keys=keys_of(args))
+    worker = Worker(session, backend, config, keys=keys_of(args),
+                    on_run_over=lambda run: arm.cancel(f"run {run} is over"))
 
     def stop() -> None:
         arm.halt("signal")
@@ -199,7 +245,9 @@ def _serve(args: argparse.Namespace, session: Any, agent_id: str, arm: Any) -> i
 
     signalled = install_stop_handlers(stop)
     print(f"agent {agent_id}: driving {args.driver} on {args.port}, camera {args.camera}, "
-          f"world {arm.world.name}", file=sys.stderr, flush=True)
+          f"world {arm.world.name}; an evaluation makes up to {arm.world.steps} moves of "
+          f"{args.move_ms:g} ms; waiting for jobs{f' of run {args.run}' if args.run else ''}",
+          file=sys.stderr, flush=True)
     try:
         evaluated = worker.run()
     finally:
@@ -210,13 +258,34 @@ def _serve(args: argparse.Namespace, session: Any, agent_id: str, arm: Any) -> i
                        signalled.is_set())
     if args.json:
         print(json.dumps(summary), flush=True)
-    if worker.failed and not signalled.is_set():
+    if worker.failed and arm.halted is None:
         print(f"agent {agent_id}: stopped after {evaluated} evaluations: {worker.failed}",
               file=sys.stderr)
         return 1
-    print(f"agent {agent_id}: {evaluated} evaluations, {summary['physical_moves']} physical "
-          f"moves into memo space {summary['space']}", file=sys.stderr)
+    ended = "stopped by a signal" if signalled.is_set() else "the run is over"
+    print(f"agent {agent_id}: {ended}; {evaluated} evaluations, {summary['physical_moves']} "
+          f"physical moves into memo space {summary['space']}", file=sys.stderr)
     return 0
+
+
+def _progress_backend() -> Any:
+    """The memo backend, printing one line per finished evaluation."""
+    from workers import MemoBackend
+
+    class ProgressBackend(MemoBackend):
+        finished = 0
+
+        def evaluate(self, batch: Any, job: Any) -> Any:
+            result = super().evaluate(batch, job)
+            self.finished += 1
+            memo = self.sources()[0].evaluation if self.sources() else None
+            moves = memo.physical_moves + memo.sync_moves if memo else 0
+            print(f"  evaluation {self.finished} (job {job.job_id}): fitness "
+                  f"{result.fitness:.2f}, {moves} arm moves, {result.eval_s:.1f} s",
+                  file=sys.stderr, flush=True)
+            return result
+
+    return ProgressBackend
 
 
 def _close(backend: Any) -> None:

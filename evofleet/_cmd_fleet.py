@@ -9,7 +9,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import add_zenoh_options, connect, install_stop_handlers, keys_of, setup_logging
+from ._common import (
+    VERBOSE_HELP,
+    add_zenoh_options,
+    connect,
+    install_stop_handlers,
+    keys_of,
+    setup_logging,
+)
 
 __all__ = ["add_experiment_options", "register", "run_config_from"]
 
@@ -31,7 +38,7 @@ def _router_parser(subparsers: Any) -> None:
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
     p.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_router)
 
@@ -84,7 +91,7 @@ def _coordinator_parser(subparsers: Any) -> None:
                    help="continue the run saved in RUN_DIR (its checkpoint and result log)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="print no summary")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(p)
     p.set_defaults(func=cmd_coordinator)
@@ -154,7 +161,7 @@ def _worker_parser(subparsers: Any) -> None:
                       "./journals)")
     p.add_argument("--record", metavar="FILE",
                    help="append a JSON line per acknowledged result (job id, verdict) to FILE")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(p)
     p.set_defaults(func=cmd_worker)

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
 from schemas import open_session as _open_session
 
+from ._common import VERBOSE_HELP
+
 if TYPE_CHECKING:
     from memo_store import Registration
 
@@ -33,14 +35,16 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help=f"zenoh endpoint to connect to (repeatable; default "
                              f"{DEFAULT_ENDPOINT})")
-    parser.add_argument("--zenoh-config", "--config", dest="config", metavar="FILE",
+    parser.add_argument("--zenoh-config", dest="config", metavar="FILE",
                         help="zenoh configuration file (json5) instead of the built-in one; "
                              "--connect replaces its connect endpoints")
+    # the name it had before; --config of the other commands is a TOML run file
+    parser.add_argument("--config", dest="config", help=argparse.SUPPRESS)
     parser.add_argument("--prefix", default=DEFAULT_PREFIX,
                         help=f"first chunk of every key expression (default {DEFAULT_PREFIX})")
-    parser.add_argument("--log-file", metavar="PATH", help="also write the log to this file")
-    parser.add_argument("--log-level", default="INFO",
-                        choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="log level")
+    parser.add_argument("--log-file", metavar="PATH",
+                        help="write the log (INFO and above) to this file instead of stderr")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
 
 
 def register(subparsers: Any) -> None:
@@ -111,11 +115,12 @@ def _operator() -> str:
     return f"{user}@{socket.gethostname().split('.')[0]}"
 
 def _logging(args: argparse.Namespace) -> None:
-    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
-    if getattr(args, "log_file", None):
-        handlers.append(logging.FileHandler(args.log_file))
-    logging.basicConfig(level=getattr(args, "log_level", "INFO"), handlers=handlers,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s", force=True)
+    from pathlib import Path
+
+    from ._common import setup_logging
+
+    log_file = getattr(args, "log_file", None)
+    setup_logging(getattr(args, "verbose", 0), Path(log_file) if log_file else None)
 
 
 def _session(args: argparse.Namespace) -> Any:

@@ -14,7 +14,11 @@ import zenoh
 
 from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, open_session
 
-__all__ = ["add_zenoh_options", "connect", "install_stop_handlers", "keys_of", "setup_logging"]
+__all__ = ["VERBOSE_HELP", "add_zenoh_options", "connect", "install_stop_handlers", "keys_of",
+           "setup_logging"]
+
+VERBOSE_HELP = "log to stderr: -v INFO, -vv DEBUG (default: warnings only)"
+"""Help of every command's ``-v``."""
 
 
 def add_zenoh_options(parser: argparse.ArgumentParser) -> None:

@@ -26,7 +26,7 @@ from typing import TypeVar
 import numpy as np
 
 from ._calibration import CameraCalibration, calibrate_camera, collect_board_views
-from ._errors import CalibrationError, RobotIOError, VisionError
+from ._errors import CalibrationError, RobotHalted, VisionError
 from ._maestro import Maestro
 from ._physical import CameraSource, Clock, PhysicalArm, PhysicalSettings, VideoCaptureCamera
 from ._serial_base import SerialServoDriver, ServoDriver
@@ -137,15 +137,20 @@ class AgentArm(PhysicalArm):
         """Why :meth:`halt` was called, or None."""
 
     def halt(self, reason: str) -> None:
-        """Stop the servos now; every later motion raises :class:`RobotIOError`."""
+        """Stop the servos now; every later motion raises :class:`RobotHalted`."""
         self.halted = reason
         self.stop()
+
+    def cancel(self, reason: str) -> None:
+        """Refuse every later motion (:class:`RobotHalted`); the move under way ends first.
+        Safe from any thread: nothing is sent to the controller here."""
+        self.halted = reason
 
     def _require_open(self) -> None:
         super()._require_open()
         if self.halted is not None:
-            raise RobotIOError(f"arm {self.robot_id} was halted ({self.halted}): the servos "
-                               "were told to stop")
+            raise RobotHalted(f"arm {self.robot_id} was halted ({self.halted}): the servos "
+                              "were told to stop")
 
     def _retry(self, measure: Callable[[np.ndarray], T], what: str) -> T:
         def counted(frame: np.ndarray) -> T:

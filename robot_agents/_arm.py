@@ -23,6 +23,7 @@ that: a simulated worker whose grid is in the cache needs neither.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -41,16 +42,26 @@ if TYPE_CHECKING:
 __all__ = [
     "GRID_AFTER_MISSES",
     "LINK_RADIUS",
+    "POSE_TOLERANCE_STEPS",
     "ArmGeometry",
     "ArmObservation",
     "Config",
     "config_index",
     "index_config",
+    "seen_positions",
 ]
 
 Config = tuple[int, int, int]
 LINK_RADIUS = 2.0
 """Half the drawn thickness of a link, px: the margin kept from obstacles."""
+POSE_TOLERANCE_STEPS = 2.0
+"""How far the camera may see a joint from its commanded position, servo steps (3 degrees
+each), and the arm still count as standing where commanded, once the fixed zero offsets seen
+at the start configuration are taken out. What is left is normal: a jitter redrawn at every
+move, half the backlash on the side the joint came from, and the vision's reading of the
+angle. On the emulator at noise level 1 (``NoiseModel``) that is 0.25 to 0.35 step (s.d.) per
+joint, at most 1.3 steps over 150 random moves (the wrist: its short hand makes its angle the
+hardest to read); at level 2 twice as much."""
 N = POSITIONS_PER_JOINT
 # A segment's box is widened by this beyond its radius before it is compared with the
 # obstacles' boxes, so that rounding cannot make the quick test skip a query that would hit.
@@ -297,3 +308,18 @@ class ArmGeometry:
         for index in np.flatnonzero(codes == UNDECIDED):
             free[index] = not self.observe(index_config(int(index))).hit
         return free
+
+
+def seen_positions(points: Sequence[tuple[float, float]]) -> tuple[float, ...]:
+    """The fractional servo positions whose nominal kinematics point the links as ``points``
+    (the marks, shoulder to end effector, px, y down) do: where the camera sees the joints.
+    Position 30 of every joint is the arm straight up; a position step turns a joint by
+    ``STEP_DEGREES`` clockwise in the image."""
+    positions = []
+    previous = 90.0  # the upper arm at position 30 points up the image
+    for (x0, y0), (x1, y1) in itertools.pairwise(points):
+        angle = math.degrees(math.atan2(y0 - y1, x1 - x0))
+        relative = (angle - previous + 180.0) % 360.0 - 180.0
+        positions.append(POSITIONS_PER_JOINT // 2 - relative / STEP_DEGREES)
+        previous = angle
+    return tuple(positions)

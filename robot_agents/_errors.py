@@ -5,6 +5,7 @@ Exception tree::
     RobotError                    anything a robot or its world refuses
     ├── WorldFileError            an environment file that does not parse (names the line)
     ├── RobotStateError           a call out of order (says which call must come first)
+    ├── RobotHalted               the robot was halted on purpose (a signal, its run's end)
     ├── RobotIOError              a device, port or camera failed underneath
     │   └── SerialProtocolError   a servo controller answered wrongly or not in time
     ├── JointLimitError           a servo position outside the calibration table or joint limits
@@ -18,6 +19,7 @@ __all__ = [
     "CalibrationError",
     "JointLimitError",
     "RobotError",
+    "RobotHalted",
     "RobotIOError",
     "RobotStateError",
     "SerialProtocolError",
@@ -43,6 +45,11 @@ class WorldFileError(RobotError, ValueError):
 
 class RobotStateError(RobotError):
     """A robot method was called out of order."""
+
+
+class RobotHalted(RobotError):
+    """The robot was halted on purpose (a signal, the end of its run): it refuses to move, so
+    that a running evaluation ends between two moves. Not a failure of the robot."""
 
 
 class RobotIOError(RobotError):

@@ -306,8 +306,9 @@ class PhysicalArm(ArmRobot):
         stop = self.driver.last_stop_error
         stopped = ("the servos were told to stop" if stop is None
                    else f"stopping the servos was attempted and failed ({stop.__cause__ or stop})")
-        return (f"the move to {config} failed: {exc}; {stopped}. Reconnect the controller, "
-                "check its power, then call reset()")
+        return (f"the move to {config} failed: {exc}; {stopped}. Reconnect the controller "
+                "and check its power, then start the agent again (or, from Python, reset() "
+                "the arm)")
 
     def _observe(self, config: Config) -> ArmObservation:
         reading = self._retry(lambda frame: self.vision.read(frame, config), "find the arm")

@@ -6,8 +6,13 @@ driver opened with ``dry=True`` has no port: it logs every command it would send
 own queries as if each move finished at once.
 
 Serial errors are translated at this boundary: a port that fails or vanishes raises
-:class:`RobotIOError`, a controller that answers wrongly or not within the read timeout raises
-:class:`SerialProtocolError`.
+:class:`RobotIOError`, a controller that answers wrongly raises :class:`SerialProtocolError`.
+A reply that is late (a busy host or controller) is not a vanished port: a query whose answer
+does not come within the read timeout is asked again, after a pause that doubles each time
+(``REPLY_BACKOFF_S`` at first), until ``reply_deadline_s`` (``REPLY_DEADLINE_S``, 2 s, by
+default) has passed since it was first sent; only then is :class:`SerialProtocolError` raised.
+Every query asked here may be asked twice (status, positions, errors, version); a late answer
+to the first asking that arrives just as the second is read is the answer to the same question.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import logging
 import os
 import signal
 import threading
+import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -26,9 +32,15 @@ from typing import Any
 from ._errors import RobotIOError, RobotStateError, SerialProtocolError
 from ._servo_map import ServoMap
 
-__all__ = ["SerialServoDriver", "ServoDriver", "StopGuard"]
+__all__ = ["REPLY_BACKOFF_S", "REPLY_DEADLINE_S", "SerialServoDriver", "ServoDriver",
+           "StopGuard"]
 
 log = logging.getLogger(__name__)
+
+REPLY_DEADLINE_S = 2.0
+"""How long a serial controller may take to answer a query, asked again meanwhile, s."""
+REPLY_BACKOFF_S = 0.02
+"""Pause before a query is asked again the first time, s (doubled each time, at most 0.5 s)."""
 
 
 class ServoDriver(ABC):
@@ -93,8 +105,11 @@ class ServoDriver(ABC):
             self._halt()
             self.last_stop_error = None
         except Exception as exc:
+            # said once: the stops after a lost port (the job's, the agent's, at exit) would
+            # each fail the same way
+            report = log.warning if self.last_stop_error is None else log.debug
             self.last_stop_error = exc
-            log.warning("%s: stopping the servos failed: %s", self.name, exc)
+            report("%s: stopping the servos failed: %s", self.name, exc)
         self._commanded = None
 
     def guard(self) -> StopGuard:
@@ -192,13 +207,17 @@ class SerialServoDriver(ServoDriver):
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
                  write_timeout_s: float = 0.5, dry: bool = False,
-                 exclusive: bool = False) -> None:
+                 exclusive: bool = False, reply_deadline_s: float = REPLY_DEADLINE_S) -> None:
         super().__init__(servo_map or ServoMap.default())
         if port is None and not dry:
             raise ValueError(f"{self.name}: give a serial port (e.g. /dev/ttyUSB0) or dry=True")
         self.port_name = port or "(dry)"
         self.dry = dry
         self.read_timeout_s = read_timeout_s
+        self.reply_deadline_s = reply_deadline_s
+        """How long a query is asked again when its answer is late, s."""
+        self.late_replies = 0
+        """Queries whose answer did not come within the read timeout and were asked again."""
         self.exclusive = exclusive
         """The port is locked (flock) so that no other process opening it exclusively can."""
         self.history: deque[bytes] = deque(maxlen=256)
@@ -245,29 +264,44 @@ class SerialServoDriver(ServoDriver):
             raise RobotIOError(f"{self.name} on {self.port_name}: write failed ({exc}); the "
                                "controller may be unplugged or unpowered") from exc
 
-    def _read(self, count: int, what: str) -> bytes:
+    def _read(self, count: int) -> bytes:
         try:
             data: bytes = self._serial.read(count)
         except port_errors() as exc:
             raise RobotIOError(f"{self.name} on {self.port_name}: read failed ({exc}); the "
                                "controller may be unplugged or unpowered") from exc
-        if len(data) != count:
-            raise SerialProtocolError(
-                f"{self.name} on {self.port_name}: asked for {what}, got {len(data)} of {count} "
-                f"bytes within {self.read_timeout_s} s; check the baud rate, the cable and "
-                "that the port belongs to this controller")
         return data
 
     def _query(self, command: bytes, count: int, what: str) -> bytes:
-        """Write ``command`` and read exactly ``count`` answer bytes (stale input dropped)."""
+        """Write ``command`` and read exactly ``count`` answer bytes (stale input dropped),
+        asking again with backoff while the answer is late, up to ``reply_deadline_s``."""
         self._require_open()
+        deadline = time.monotonic() + self.reply_deadline_s
+        pause, asked = REPLY_BACKOFF_S, 0
+        while True:
+            self._drop_input()
+            self._write(command)
+            asked += 1
+            data = self._read(count)
+            if len(data) == count:
+                return data
+            if time.monotonic() + pause > deadline:
+                raise SerialProtocolError(
+                    f"{self.name} on {self.port_name}: asked {asked} times for {what}, got "
+                    f"{len(data)} of {count} bytes within {self.reply_deadline_s:g} s; check "
+                    "the baud rate, the cable and that the port belongs to this controller")
+            self.late_replies += 1
+            log.debug("%s: %s late (%d of %d bytes), asking again in %.2f s", self.name, what,
+                      len(data), count, pause)
+            time.sleep(pause)  # what comes late meanwhile is dropped before the next asking
+            pause = min(2 * pause, 0.5)
+
+    def _drop_input(self) -> None:
         try:
             self._serial.reset_input_buffer()
         except port_errors() as exc:
             raise RobotIOError(f"{self.name} on {self.port_name}: port failed ({exc}); the "
                                "controller may be unplugged or unpowered") from exc
-        self._write(command)
-        return self._read(count, what)
 
     def _require_open(self) -> None:
         if self._serial is None and not self.dry:

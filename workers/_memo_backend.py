@@ -9,7 +9,14 @@ from pathlib import Path
 from typing import Any
 
 from memo_store import MemoClient, NoPathError
-from robot_agents import ArmRobot, RobotIOError, RobotStateError, VisionError, parse_world
+from robot_agents import (
+    ArmRobot,
+    RobotHalted,
+    RobotIOError,
+    RobotStateError,
+    VisionError,
+    parse_world,
+)
 from schemas import Job, JobBatch, Keys, Program, Result
 
 from ._backends import Backend, RobotFactory
@@ -86,7 +93,7 @@ class MemoBackend(Backend):
         try:
             outcome = evaluate(Program(job.program), bound.source,
                                bound.robot.world.start, batch.budget)
-        except (RobotIOError, VisionError) as exc:
+        except (RobotIOError, VisionError, RobotHalted) as exc:
             raise self._failed(bound, job, exc) from exc
         except NoPathError as exc:
             raise self._unreachable(bound, job, exc) from exc
@@ -110,6 +117,10 @@ class MemoBackend(Backend):
         discarded = bound.source.abort_evaluation()
         moves = discarded.physical_moves + discarded.sync_moves if discarded else 0
         robot = bound.robot.describe().robot_id
+        if isinstance(exc, RobotHalted):  # on purpose: not a failure of the robot
+            log.info("robot %s stopped during job %s, %d move(s) of it discarded: %s", robot,
+                     job.job_id, moves, exc)
+            return EvaluationFailed(f"robot {robot} stopped during job {job.job_id}: {exc}")
         log.error("robot %s failed during job %s; servos told to stop, %d move(s) of the job "
                   "discarded: %s", robot, job.job_id, moves, exc)
         return EvaluationFailed(f"robot {robot} failed during job {job.job_id} (servos told to "
@@ -123,7 +134,7 @@ class MemoBackend(Backend):
         robot = bound.robot.describe().robot_id
         try:
             bound.source.retreat()
-        except (RobotIOError, VisionError, RobotStateError) as failure:
+        except (RobotIOError, VisionError, RobotStateError, RobotHalted) as failure:
             return self._failed(bound, job, failure)
         log.warning("robot %s: job %s handed back, no known-free path: %s", robot, job.job_id,
                     exc)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import logging
 import re
 import time
 from collections.abc import Sequence
@@ -38,12 +39,21 @@ from memo_store import (
     SpaceSpec,
 )
 from memo_store import space_name as _space_name
-from robot_agents import ArmObservation, ArmRobot, Config, RobotStateError
+from robot_agents import (
+    POSE_TOLERANCE_STEPS,
+    ArmObservation,
+    ArmRobot,
+    Config,
+    RobotStateError,
+    seen_positions,
+)
 from schemas import TransportError
 
 from ._clock import RobotClock
 
 __all__ = ["MEMO_ENTRIES", "EvaluationMemo", "MemoSource", "memo_space_for"]
+
+log = logging.getLogger("evofleet.worker")
 
 MEMO_ENTRIES = ("step", "line")
 """How the physical move of a miss enters the configuration the memo does not know.
@@ -241,6 +251,7 @@ class MemoSource:
         self.retreat_moves = 0
         """Robot moves made by :meth:`retreat`."""
         self._trail = _Trail()
+        self._offsets: tuple[float, ...] = (0.0, 0.0, 0.0)
 
     # the MotionSource protocol ------------------------------------------------------------
 
@@ -437,37 +448,89 @@ class MemoSource:
     def _reset_robot(self) -> ArmObservation:
         obs = self.robot.reset()
         self._trail.restart(_config(obs.config))
+        # the fixed zero offsets, as the camera sees them at the start
+        self._offsets = tuple(s - c for s, c in zip(seen_positions(obs.points), obs.config,
+                                                     strict=True))
         return obs
 
     def retreat(self) -> None:
-        """Take the robot back to where it was last reset (the world's start) without any map:
-        the way it came, with its loops cut out, run backwards. Used when no known-free path
-        leads on: a straight move home could pass through an obstacle. Call it only between
-        evaluations; raises :class:`RobotStateError` when the robot does not arrive where it
-        came from (it is then left where it stopped)."""
+        """Take the robot back to where it was last reset (the world's start), used when no
+        known-free path leads on (a straight move home could pass through an obstacle); call
+        it only between evaluations.
+
+        First the way it came, with its loops cut out, run backwards. Where a step of that way
+        does not arrive (backlash and noise make a configuration at the edge of an obstacle or
+        of the image look colliding this time; the robot then stands where it was), the way
+        home is planned again, up to ``max_replans`` times: from where the camera sees the arm
+        (its commanded configuration when every joint is within ``POSE_TOLERANCE_STEPS`` of
+        it, the fixed offsets seen at the last reset taken out), through the configurations
+        the memo and this way knew free, less those found colliding on the way. Raises
+        :class:`RobotStateError` when no such way is left (the robot is left where it
+        stopped)."""
         if not self._trail.path:
             # never reset by this source: the operator placed it; the start is all we know
             self._reset_robot()
             self.retreats += 1
             return
         here = self._position()
-        if here is None or here not in self._trail:
+        if here is None:
+            raise RobotStateError(f"robot {self.info.robot_id}: its configuration is unknown, "
+                                  "no safe way home is known; move it clear and reset it")
+        blocked: set[Config] = set()
+        way = self._way_home(here, blocked)
+        for _ in range(self.max_replans + 1):
+            for waypoint in way:
+                obs = self._drive(waypoint)
+                self.retreat_moves += 1
+                self.clock.sync_move()
+                if obs.hit or self._position() != waypoint:
+                    blocked.add(waypoint)
+                    break
+            else:
+                self.retreats += 1
+                return
+            way = self._way_home(self._seen_position(), blocked)
+        raise RobotStateError(
+            f"robot {self.info.robot_id} did not get home: {len(blocked)} configuration(s) "
+            f"on its way ({', '.join(str(list(c)) for c in sorted(blocked))}) collided "
+            f"when it came back to them; stopped at {self._position()}; move it clear and "
+            "start the agent again")
+
+    def _way_home(self, here: Config, blocked: set[Config]) -> list[Config]:
+        """Waypoints from ``here`` to the start: the trail backwards when ``here`` is on it
+        and none of it is ``blocked``, else a plan over the known-free configurations."""
+        start = self._trail.path[0]
+        if here in self._trail and not blocked:
+            self._trail.arrive(here)  # cuts off anything after ``here``
+            return self._trail.way_back()
+        roadmap = self._map()
+        known = roadmap.free
+        for config in self._trail.path:  # each seen free by this robot on the way out
+            known[config] = True
+        for config in blocked:
+            known[config] = False
+        try:
+            return [(w[0], w[1], w[2]) for w in roadmap.plan(here, start)]
+        except NoPathError as exc:
             raise RobotStateError(
-                f"robot {self.info.robot_id} is at {here}, off the way it was moved since its "
-                "last reset (moved by hand?): no safe way home is known; move it clear and "
-                "reset it")
-        self._trail.arrive(here)  # cuts off anything after ``here``
-        way = self._trail.way_back()
-        for waypoint in way:
-            obs = self._drive(waypoint)
-            self.retreat_moves += 1
-            self.clock.sync_move()
-            if obs.hit or self._position() != waypoint:
-                raise RobotStateError(
-                    f"robot {self.info.robot_id} did not get back to {list(waypoint)} on its "
-                    f"way home (at {self._position()}): stopped there; move it clear and reset "
-                    "it")
-        self.retreats += 1
+                f"robot {self.info.robot_id} found no known-free way home from {list(here)} "
+                f"({exc}); stopped there; move it clear and start the agent again") from exc
+
+    def _seen_position(self) -> Config:
+        """Where the robot stands: its commanded configuration, or where the camera sees it
+        when a joint is off that by more than the normal pose error."""
+        here = self._position()
+        if here is None:
+            raise RobotStateError(f"robot {self.info.robot_id}: its configuration is unknown")
+        obs = self.robot.sense()
+        seen = [p - o for p, o in zip(seen_positions(obs.points), self._offsets, strict=True)]
+        if all(abs(s - h) <= POSE_TOLERANCE_STEPS for s, h in zip(seen, here, strict=True)):
+            return here
+        top = self.info.positions - 1
+        where = tuple(min(top, max(0, round(s))) for s in seen)
+        log.warning("robot %s: commanded to %s, seen at %s; planning from there",
+                    self.info.robot_id, list(here), list(where))
+        return (where[0], where[1], where[2])
 
     def _refresh(self) -> None:
         try:

@@ -16,6 +16,7 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 
@@ -66,8 +67,9 @@ class WorkerConfig:
     again soon after that coordinator begins to serve."""
     exit_when_done: bool = True
     """Leave once the run reports it is over."""
-    give_up_s: float = 20.0
-    """After the run is over, stop retrying unacknowledged results after this long, s."""
+    give_up_s: float = 2.0
+    """After the run is over, stop retrying unacknowledged results after this long, s (a
+    decided run counts them only as late, and its coordinator may be gone)."""
     record: str | None = None
     """File to append one JSON line per acknowledged result to (job id and verdict)."""
     read_ahead: bool = True
@@ -79,7 +81,8 @@ class Worker:
     """One worker process's loop on an open session."""
 
     def __init__(self, session: zenoh.Session, backend: Backend, config: WorkerConfig,
-                 keys: Keys | None = None) -> None:
+                 keys: Keys | None = None,
+                 on_run_over: Callable[[str], None] | None = None) -> None:
         self.session = session
         self.backend = backend
         self.config = config
@@ -95,6 +98,9 @@ class Worker:
         self.failed: str | None = None
         """Why the worker stopped on a fatal evaluation failure (None otherwise)."""
         self._ahead: _ReadAhead | None = None
+        self._on_run_over = on_run_over
+        """Called (on zenoh's thread) when a run this worker evaluates for is heard to be over,
+        so that a long evaluation can end between two moves."""
 
     def run(self) -> int:
         """Serve until stopped or the run is over; returns the number of evaluations."""
@@ -103,6 +109,8 @@ class Worker:
             while not self.stop_event.is_set():
                 batches = self._next_batches()
                 if batches is None:
+                    if self._over():
+                        break  # told it is over, and its coordinator has gone
                     self.stop_event.wait(idle)
                     idle = min(2 * idle, self.config.idle_s)
                     continue
@@ -118,6 +126,15 @@ class Worker:
             for subscriber in self._progress.values():
                 subscriber.undeclare()
         return self.evaluated
+
+    def _over(self) -> bool:
+        """The run this worker serves (or every run it has worked for) is known to be over,
+        and the worker is to leave then."""
+        if not self.config.exit_when_done:
+            return False
+        if self.config.run is not None:
+            return self.config.run in self.done_runs
+        return bool(self.tokens) and set(self.tokens) <= self.done_runs
 
     def _next_batches(self) -> list[JobBatch] | None:
         """The read-ahead reply if there is one, else a fresh request's."""
@@ -220,8 +237,10 @@ class Worker:
         except SchemaError as exc:
             log.warning("ignoring a status on %s: %s", sample.key_expr, exc.reason)
             return
-        if status.state == "done" and status.run == run:
+        if status.state == "done" and status.run == run and run not in self.done_runs:
             self.done_runs.add(run)
+            if self._on_run_over is not None and self.config.exit_when_done:
+                self._on_run_over(run)
 
     def _release(self, run: str, job_ids: tuple[str, ...]) -> None:
         """Give unfinished jobs back so the coordinator redoes them elsewhere at once."""

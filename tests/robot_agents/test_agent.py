@@ -20,6 +20,7 @@ from robot_agents import (
     PtyPort,
     RigCamera,
     RigDriver,
+    RobotHalted,
     RobotIOError,
     ServoMap,
     VirtualClock,
@@ -124,7 +125,7 @@ def test_a_halted_arm_stops_and_refuses_to_move(rig_calibration: CameraCalibrati
     stops = arm.driver.stop_attempts
     arm.halt("signal")
     assert arm.driver.stop_attempts == stops + 1
-    with pytest.raises(RobotIOError, match=r"halted \(signal\)"):
+    with pytest.raises(RobotHalted, match=r"halted \(signal\)"):
         arm.move_to((31, 30, 30))
-    with pytest.raises(RobotIOError, match="halted"):
+    with pytest.raises(RobotHalted, match="halted"):
         arm.sense()

@@ -166,7 +166,7 @@ def test_a_robot_moved_off_its_way_is_stopped_not_sent_home(session: Any) -> Non
     jobs = batch(WALK, WALK_BACK)
     backend.evaluate(jobs, jobs.jobs[0])
     robot.move_to((20, 30, 30))  # moved by hand where the memo knows nothing around
-    with pytest.raises(EvaluationFailed, match="off the way it was moved") as failure:
+    with pytest.raises(EvaluationFailed, match="no known-free way home") as failure:
         backend.evaluate(jobs, jobs.jobs[1])
     assert failure.value.fatal and robot.stops >= 1
     assert robot.config == (20, 30, 30)

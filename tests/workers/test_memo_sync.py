@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -180,6 +181,56 @@ def test_a_retreat_that_does_not_arrive_stops_with_a_clear_error(session: Any) -
         source.move(a, b)
         source.abort_evaluation()
         robot.frozen = True
-        with pytest.raises(RobotStateError, match="did not get back to"):
+        with pytest.raises(RobotStateError, match="no known-free way home from"):
             source.retreat()
     assert robot.config == b and source.retreats == 0
+
+
+def _observe_around(client: MemoClient, robot: SimArm, path: list[Config]) -> None:
+    """Record the truth of every configuration one step of any joints away from ``path``."""
+    near = {tuple(int(np.clip(c + d - 1, 0, 59)) for c, d in zip(config, delta, strict=True))
+            for config in path for delta in np.ndindex(3, 3, 3)}
+    observations = []
+    for key in near:
+        obs = robot.geometry.observe(key)
+        observations.append(client.new_observation(
+            key=key, points=obs.points, hit=obs.hit, see=obs.see, distance=obs.distance,
+            robot="surveyor", physical=False))
+    client.record_many(observations)
+    assert client.flush()
+    client.refresh()
+
+
+def test_a_retreat_step_that_collides_this_time_is_planned_around(session: Any) -> None:
+    """Backlash and noise make a configuration at an obstacle's edge look colliding on the way
+    back although it was free on the way out: the robot, moved back by the robot interface,
+    plans its way home again through what the memo knows free, without that configuration."""
+
+    class Backlash(WatchedArm):
+        flaky: Config | None = None
+
+        def move_to(self, config: Config) -> ArmObservation:
+            if config == self.flaky:
+                self.flaky = None
+                self.moves.append((self.config, config))
+                return replace(self.geometry.observe(config), hit=True)  # and stays here
+            return super().move_to(config)
+
+    robot = Backlash()
+    with MemoClient(session, memo_space_for(robot)) as client:
+        robot.client = client
+        source = MemoSource(robot, client, RobotClock())
+        for program in _programs(30, seed=5):
+            evaluate(program, source, robot.world.start, 60)
+        source.end_evaluation()
+        assert client.flush()
+        way = source._trail.way_back()
+        assert len(way) >= 2
+        _observe_around(client, robot, source._trail.path)  # what a longer run would know
+        robot.flaky = way[0]  # the first step home collides this time
+        before = len(robot.moves)
+        source.retreat()
+    assert robot.config == robot.world.start and source.retreats == 1
+    home = [c for _, c in robot.moves[before + 1:]]
+    assert way[0] not in home  # planned around it
+    assert not any(robot.geometry.observe(c).hit for c in home)
