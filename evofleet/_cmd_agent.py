@@ -311,4 +311,6 @@ def _summary(agent_id: str, space: str, arm: Any, sources: list[Any], evaluated:
         "discarded_evaluations": sum(s.aborted for s in sources),
         "discarded_observations": sum(s.discarded_observations for s in sources),
         "invalid_frames": arm.invalid_frames, "arm_moves": arm.moves,
-        "stop_attempts": arm.driver.stop_attempts, "signalled": signalled, "failed": failed}
+        "stop_attempts": arm.driver.stop_attempts,
+        "late_replies": getattr(arm.driver, "late_replies", 0),
+        "signalled": signalled, "failed": failed}

@@ -10,9 +10,11 @@ from pathlib import Path
 from typing import Any
 
 from ._common import (
+    ENDPOINT_HELP,
     VERBOSE_HELP,
     add_zenoh_options,
     connect,
+    default_endpoint,
     install_stop_handlers,
     keys_of,
     setup_logging,
@@ -36,7 +38,7 @@ def register(subparsers: Any) -> None:
 def _router_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("router", help="run a zenoh router for the fleet")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
+                   help=f"endpoint to listen on (repeatable; default {ENDPOINT_HELP})")
     p.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file")
     p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
@@ -44,10 +46,10 @@ def _router_parser(subparsers: Any) -> None:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from schemas import DEFAULT_ENDPOINT, open_session
+    from schemas import open_session
 
     setup_logging(args.verbose, args.log_file)
-    listen = args.listen or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
+    listen = args.listen or ([] if args.zenoh_config else [default_endpoint()])
     with open_session("router", listen=listen, config_file=args.zenoh_config):
         stopped = install_stop_handlers(lambda: None)
         print(f"router listening on {', '.join(listen) or 'the configured endpoints'}",

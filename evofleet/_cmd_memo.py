@@ -16,10 +16,10 @@ import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
-from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
+from schemas import DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
 from schemas import open_session as _open_session
 
-from ._common import VERBOSE_HELP
+from ._common import ENDPOINT_HELP, VERBOSE_HELP, default_endpoint
 
 if TYPE_CHECKING:
     from memo_store import Registration
@@ -34,7 +34,7 @@ __all__ = ["main", "register", "register_robots", "robots", "serve", "stats",
 def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help=f"zenoh endpoint to connect to (repeatable; default "
-                             f"{DEFAULT_ENDPOINT})")
+                             f"{ENDPOINT_HELP})")
     parser.add_argument("--zenoh-config", dest="config", metavar="FILE",
                         help="zenoh configuration file (json5) instead of the built-in one; "
                              "--connect replaces its connect endpoints")
@@ -125,7 +125,7 @@ def _logging(args: argparse.Namespace) -> None:
 
 def _session(args: argparse.Namespace) -> Any:
     # A config file names its own endpoints (e.g. a TLS router): no default on top of it.
-    endpoints = args.connect or ([] if args.config else [DEFAULT_ENDPOINT])
+    endpoints = args.connect or ([] if args.config else [default_endpoint()])
     return _open_session("client", connect=endpoints, config_file=args.config)
 
 

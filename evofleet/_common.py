@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -14,17 +15,28 @@ import zenoh
 
 from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, open_session
 
-__all__ = ["VERBOSE_HELP", "add_zenoh_options", "connect", "install_stop_handlers", "keys_of",
-           "setup_logging"]
+__all__ = ["ENDPOINT_ENV", "ENDPOINT_HELP", "VERBOSE_HELP", "add_zenoh_options", "connect",
+           "default_endpoint", "install_stop_handlers", "keys_of", "setup_logging"]
+
+ENDPOINT_ENV = "EVOFLEET_ENDPOINT"
+"""Environment variable naming the router endpoint of commands given none."""
+ENDPOINT_HELP = f"${ENDPOINT_ENV}, else {DEFAULT_ENDPOINT}"
+"""What the default endpoint is, for help texts."""
 
 VERBOSE_HELP = "log to stderr: -v INFO, -vv DEBUG (default: warnings only)"
 """Help of every command's ``-v``."""
 
 
+def default_endpoint() -> str:
+    """The router endpoint a command listens on or joins when given none: ``$EVOFLEET_ENDPOINT``
+    when set (one place to move a whole fleet to another port), else ``DEFAULT_ENDPOINT``."""
+    return os.environ.get(ENDPOINT_ENV) or DEFAULT_ENDPOINT
+
+
 def add_zenoh_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("zenoh")
     group.add_argument("--connect", action="append", metavar="ENDPOINT",
-                       help=f"router endpoint to join (repeatable; default {DEFAULT_ENDPOINT})")
+                       help=f"router endpoint to join (repeatable; default {ENDPOINT_HELP})")
     group.add_argument("--zenoh-config", metavar="FILE",
                        help="a zenoh JSON5 config file (TLS, credentials, ...); --connect "
                        "replaces its connect endpoints")
@@ -33,7 +45,7 @@ def add_zenoh_options(parser: argparse.ArgumentParser) -> None:
 
 
 def connect(args: argparse.Namespace) -> zenoh.Session:
-    endpoints = args.connect or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
+    endpoints = args.connect or ([] if args.zenoh_config else [default_endpoint()])
     return open_session("client", connect=endpoints, config_file=args.zenoh_config)
 
 

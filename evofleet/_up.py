@@ -21,7 +21,7 @@ from typing import Any
 
 from ._children import Children, child_names
 from ._cmd_fleet import add_experiment_options, run_config_from
-from ._common import install_stop_handlers, setup_logging
+from ._common import ENDPOINT_HELP, default_endpoint, install_stop_handlers, setup_logging
 
 __all__ = ["register_up"]
 
@@ -35,8 +35,8 @@ def register_up(subparsers: Any) -> None:
     p = subparsers.add_parser("up", help="run a local fleet to the end of one experiment")
     add_experiment_options(p)
     p.add_argument("--workers", type=int, default=2, help="simulated workers (default 2)")
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447",
-                   help="router endpoint (default tcp/127.0.0.1:7447; 'auto' picks a free port)")
+    p.add_argument("--listen", default=None,
+                   help=f"router endpoint (default {ENDPOINT_HELP}; 'auto' picks a free port)")
     p.add_argument("--batch", type=int,
                    help=f"jobs per worker request (default {SIM_BATCH}; {ONLINE_BATCH} with "
                    "--online): a simulated evaluation takes a fraction of a millisecond, so "
@@ -62,10 +62,14 @@ def register_up(subparsers: Any) -> None:
 
 
 def _port_free(endpoint: str) -> bool:
+    """Nothing listens on ``endpoint``'s port. Connections of a fleet that just ended linger
+    there in TIME_WAIT for a minute; they do not keep a router from listening (it binds with
+    SO_REUSEADDR, as this check does), so they do not count."""
     import socket
 
     host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
     with socket.socket() as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((host, int(port)))
         except OSError:
@@ -73,10 +77,24 @@ def _port_free(endpoint: str) -> bool:
     return True
 
 
+def _checked_run(args: argparse.Namespace) -> Any:
+    """The run's configuration, its environment found: checked before any process starts."""
+    from robot_agents import load_world
+
+    config = run_config_from(args)
+    load_world(config.env)
+    if args.workers < 1:
+        raise ValueError(f"--workers is {args.workers}: a fleet needs at least one worker")
+    return config
+
+
 def cmd_up(args: argparse.Namespace) -> int:
+    from coordinator import CoordinatorError
+    from robot_agents import RobotError
     from schemas import free_endpoint
 
-    endpoint = free_endpoint() if args.listen == "auto" else args.listen
+    listen = args.listen or default_endpoint()
+    endpoint = free_endpoint() if listen == "auto" else listen
     if not endpoint.startswith("tcp/"):
         print("evofleet up: --listen must be a tcp/HOST:PORT endpoint", file=sys.stderr)
         return 2
@@ -84,11 +102,15 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"evofleet up: {endpoint} is in use (another fleet?); pass --listen auto or "
               "another port", file=sys.stderr)
         return 2
+    try:
+        config = _checked_run(args)
+    except (RobotError, CoordinatorError, ValueError, OSError) as exc:
+        print(f"evofleet up: {exc}", file=sys.stderr)
+        return 2
     fleet = Children()
     try:
         for name in child_names(args.workers, args.online):
             fleet.spawn(name)
-        config = run_config_from(args)
         if config.dispatch.reuse_outcomes is None:  # simulated workers are deterministic
             config = replace(config, dispatch=replace(config.dispatch,
                                                       reuse_outcomes=not args.online))

@@ -43,7 +43,9 @@ DEFAULT_LINKS = (70.0, 55.0, 40.0)
 """Upper arm, forearm and hand lengths, pixels."""
 WORLD_FORMAT = 1
 
-EXAMPLES_DIR = Path(__file__).resolve().parent.parent / "examples" / "envs"
+SHIPPED_WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
+"""Where the shipped environments ``A.world`` .. ``E.world`` lie: package data of robot_agents,
+installed with it. :func:`find_world` is the one place that looks there."""
 
 
 @dataclass(frozen=True)
@@ -176,10 +178,10 @@ def find_world(name_or_path: str) -> Path:
     candidate = Path(name_or_path)
     if candidate.suffix == ".world" or candidate.exists():
         return candidate
-    shipped = EXAMPLES_DIR / f"{name_or_path}.world"
+    shipped = SHIPPED_WORLDS_DIR / f"{name_or_path}.world"
     if shipped.exists():
         return shipped
-    known = ", ".join(sorted(p.stem for p in EXAMPLES_DIR.glob("*.world")))
+    known = ", ".join(sorted(p.stem for p in SHIPPED_WORLDS_DIR.glob("*.world")))
     raise WorldFileError(name_or_path, 0, f"no such environment (shipped: {known}; "
                          "or give a path to a .world file)")
 
