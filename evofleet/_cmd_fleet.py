@@ -20,7 +20,7 @@ from ._common import (
     setup_logging,
 )
 
-__all__ = ["add_experiment_options", "register", "run_config_from"]
+__all__ = ["add_experiment_options", "best_text", "register", "run_config_from"]
 
 
 def register(subparsers: Any) -> None:
@@ -240,9 +240,14 @@ def cmd_status(args: argparse.Namespace) -> int:
         else:
             print(f"{status.run}  {status.state:<7}  task {status.task} env {status.env}  "
                   f"evals {status.evaluations}  gen {status.generations:.1f}  "
-                  f"best {status.best_fitness:.2f}  workers {status.workers}  "
-                  f"leased {status.leased}")
+                  f"best {best_text(status)}  workers {status.workers}  "
+                  f"jobs out {status.leased}")
     return 0
+
+
+def best_text(status: Any) -> str:
+    """The best fitness so far, or ``-`` before the first result."""
+    return f"{status.best_fitness:.2f}" if status.evaluations else "-"
 
 
 # ------------------------------------------------------------------ eval

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ._children import Children, child_names
-from ._cmd_fleet import add_experiment_options, run_config_from
+from ._cmd_fleet import add_experiment_options, best_text, run_config_from
 from ._common import ENDPOINT_HELP, default_endpoint, install_stop_handlers, setup_logging
 
 __all__ = ["register_up"]
@@ -283,7 +283,7 @@ class _Progress:
             return
         self.last = now
         line = (f"{status.run}: evals {status.evaluations:>6}  gen {status.generations:6.2f}  "
-                f"best {status.best_fitness:8.2f}  workers {status.workers}  "
+                f"best {best_text(status):>8}  workers {status.workers}  "
                 f"{'done: ' + status.stop_reason if status.state == 'done' else ''}")
         if self.tty:
             sys.stderr.write("\r" + line.ljust(100))

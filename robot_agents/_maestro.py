@@ -24,7 +24,7 @@ import math
 from collections.abc import Sequence
 
 from ._errors import SerialProtocolError
-from ._serial_base import SerialServoDriver
+from ._serial_base import REPLY_DEADLINE_S, SerialServoDriver
 from ._servo_map import ServoMap
 
 __all__ = [
@@ -126,9 +126,11 @@ class Maestro(SerialServoDriver):
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
                  write_timeout_s: float = 0.5, dry: bool = False,
-                 device: int | None = None, exclusive: bool = False) -> None:
+                 device: int | None = None, exclusive: bool = False,
+                 reply_deadline_s: float = REPLY_DEADLINE_S) -> None:
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
-                         write_timeout_s=write_timeout_s, dry=dry, exclusive=exclusive)
+                         write_timeout_s=write_timeout_s, dry=dry, exclusive=exclusive,
+                         reply_deadline_s=reply_deadline_s)
         self.device = device
         self._dry_quarters = [0] * len(self.servo_map.joints)  # no pulses yet
 

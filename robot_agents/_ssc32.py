@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 from ._errors import SerialProtocolError
-from ._serial_base import SerialServoDriver
+from ._serial_base import REPLY_DEADLINE_S, SerialServoDriver
 from ._servo_map import ServoMap
 
 __all__ = ["SSC32", "ssc32_group_move", "ssc32_query_pulses", "ssc32_stop"]
@@ -61,9 +61,11 @@ class SSC32(SerialServoDriver):
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
                  write_timeout_s: float = 0.5, dry: bool = False,
-                 stop_command: bool = True, exclusive: bool = False) -> None:
+                 stop_command: bool = True, exclusive: bool = False,
+                 reply_deadline_s: float = REPLY_DEADLINE_S) -> None:
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
-                         write_timeout_s=write_timeout_s, dry=dry, exclusive=exclusive)
+                         write_timeout_s=write_timeout_s, dry=dry, exclusive=exclusive,
+                         reply_deadline_s=reply_deadline_s)
         self.stop_command = stop_command
         self._dry_pulses: tuple[float, ...] = (0.0,) * len(self.servo_map.joints)  # no pulses yet
 

@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import signal
+import threading
+import time
 
 import pytest
 
-from robot_agents import SSC32, JointLimitError, JointServo, ServoMap, StopGuard
+from robot_agents import (
+    SSC32,
+    JointLimitError,
+    JointServo,
+    PtyPort,
+    RealClock,
+    SerialProtocolError,
+    ServoBank,
+    ServoMap,
+    SSC32Protocol,
+    StopGuard,
+)
 from robot_agents._ssc32 import ssc32_group_move, ssc32_query_pulses, ssc32_stop
 
 
@@ -141,3 +154,63 @@ def test_after_a_stop_the_next_move_starts_from_the_read_back_pulses() -> None:
     driver.stop()  # the commanded positions are no longer known...
     seconds = driver.move((30, 33, 30), 0.0)
     assert seconds == pytest.approx(100 / 2000)  # ...but the controller's outputs are
+
+
+class SlowController:
+    """An SSC-32 on a pseudo-terminal whose first ``late`` answers come after ``delay_s``
+    (a busy controller or host); ``late=-1``: it never answers a status query."""
+
+    def __init__(self, late: int, delay_s: float) -> None:
+        self.port = PtyPort()
+        self.protocol = SSC32Protocol(ServoBank(32, RealClock()))
+        self.late, self.delay_s = late, delay_s
+        self.asked = 0
+        self.closing = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        while not self.closing.is_set():
+            data = self.port.read(0.02)
+            if not data:
+                continue
+            reply = self.protocol.feed(data)
+            if reply in (b".", b"+"):
+                self.asked += 1
+                if self.late < 0:
+                    continue
+                if self.asked <= self.late:
+                    time.sleep(self.delay_s)
+            if reply:
+                self.port.write(reply)
+
+    def close(self) -> None:
+        self.closing.set()
+        self.thread.join(5)
+        self.port.close()
+
+
+def test_a_late_status_byte_is_asked_again_within_the_deadline() -> None:
+    controller = SlowController(late=1, delay_s=0.4)  # longer than the 0.25 s read timeout
+    driver = SSC32(controller.port.path)
+    try:
+        assert driver.moving() is False  # asked again: the late answer or the next one
+        assert driver.late_replies == 1 and controller.asked == 2
+        assert driver.moving() is False and driver.late_replies == 1  # on time again
+    finally:
+        driver.close()
+        controller.close()
+
+
+def test_a_controller_that_never_answers_is_declared_gone_at_the_deadline() -> None:
+    controller = SlowController(late=-1, delay_s=0.0)
+    driver = SSC32(controller.port.path, reply_deadline_s=0.8)
+    try:
+        started = time.monotonic()
+        with pytest.raises(SerialProtocolError, match=r"asked [3-9] times for the movement "
+                           r"status \(Q\), got 0 of 1 bytes within 0.8 s"):
+            driver.moving()
+        assert 0.8 <= time.monotonic() - started < 2.0
+    finally:
+        driver.close()
+        controller.close()
