@@ -98,6 +98,6 @@ def test_emulate_serves_world_a_outside_the_checkout(installed: Path, elsewhere:
     finally:
         os.kill(process.pid, signal.SIGTERM)
         process.wait(20)
-    assert printed[0].startswith("serial /dev/pts/"), process.stderr.read() if process.stderr else ""
+    assert printed[0].startswith("serial /dev/pts/"), printed
     assert printed[1].startswith("camera http://127.0.0.1:") and printed[3] == "ready"
     assert process.returncode == 0
