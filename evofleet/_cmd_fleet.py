@@ -140,7 +140,7 @@ def _worker_parser(subparsers: Any) -> None:
                    help="robot backing this worker (sim: the ideal simulated arm)")
     p.add_argument("--run", help="only work for this run (default: any run that answers)")
     p.add_argument("--id", dest="worker_id", help="worker id (default <host>-<pid>)")
-    p.add_argument("--batch", type=int, default=8, help="jobs asked for per request")
+    p.add_argument("--batch", type=int, default=8, help="jobs asked for per request (default 8)")
     p.add_argument("--stay", action="store_true", help="keep serving after the run ends")
     memo = p.add_argument_group("memo (on-line evaluation)")
     memo.add_argument("--memo", action="store_true",
@@ -210,7 +210,8 @@ def _status_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("status", help="show the runs of the fleet")
     p.add_argument("--run", help="only this run (default: every run)")
     p.add_argument("--json", action="store_true", help="one JSON object per run and line")
-    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for answers")
+    p.add_argument("--timeout", type=float, default=3.0,
+                   help="seconds to wait for answers (default 3)")
     add_zenoh_options(p)
     p.set_defaults(func=cmd_status)
 
@@ -253,7 +254,8 @@ def best_text(status: Any) -> str:
 # ------------------------------------------------------------------ eval
 def _eval_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("eval", help="run one program on the simulated arm")
-    p.add_argument("--env", default="A", help="environment: A..E or a .world file")
+    p.add_argument("--env", default="A",
+                   help="environment: A..E or a .world file (default A)")
     p.add_argument("--program", required=True, help="program text, e.g. '(IF Closer Sp Sm)'")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_eval)

@@ -35,11 +35,9 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help=f"zenoh endpoint to connect to (repeatable; default "
                              f"{ENDPOINT_HELP})")
-    parser.add_argument("--zenoh-config", dest="config", metavar="FILE",
+    parser.add_argument("--zenoh-config", metavar="FILE",
                         help="zenoh configuration file (json5) instead of the built-in one; "
                              "--connect replaces its connect endpoints")
-    # the name it had before; --config of the other commands is a TOML run file
-    parser.add_argument("--config", dest="config", help=argparse.SUPPRESS)
     parser.add_argument("--prefix", default=DEFAULT_PREFIX,
                         help=f"first chunk of every key expression (default {DEFAULT_PREFIX})")
     parser.add_argument("--log-file", metavar="PATH",
@@ -125,8 +123,8 @@ def _logging(args: argparse.Namespace) -> None:
 
 def _session(args: argparse.Namespace) -> Any:
     # A config file names its own endpoints (e.g. a TLS router): no default on top of it.
-    endpoints = args.connect or ([] if args.config else [default_endpoint()])
-    return _open_session("client", connect=endpoints, config_file=args.config)
+    endpoints = args.connect or ([] if args.zenoh_config else [default_endpoint()])
+    return _open_session("client", connect=endpoints, config_file=args.zenoh_config)
 
 
 def _fail(message: str) -> int:

@@ -46,7 +46,7 @@ def register_up(subparsers: Any) -> None:
                    "arm treated as a physical robot (every physical or sync move costs robot "
                    "time); the summary gains a 'memo' object")
     p.add_argument("--move-s", type=float, default=1.0,
-                   help="with --online: robot time of one physical or sync move, s")
+                   help="with --online: robot time of one physical or sync move, s (default 1)")
     p.add_argument("--memo-entry", choices=["step", "line"], default="step",
                    help="with --online: how a miss's physical move enters the unknown "
                    "configuration (see `evofleet worker --help`)")
@@ -57,7 +57,8 @@ def register_up(subparsers: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no live progress line")
     p.add_argument("--no-plot", action="store_true",
                    help="do not draw fitness_curve.png (the CSV is still written)")
-    p.add_argument("--prefix", default="evofleet", help="key expression prefix")
+    p.add_argument("--prefix", default="evofleet",
+                   help="key expression prefix (default evofleet)")
     p.set_defaults(func=cmd_up)
 
 
