@@ -58,6 +58,7 @@ def check_completed(outcome: Outcome) -> None:
 
 
 @pytest.mark.integration
+@pytest.mark.timeout(900)
 def test_the_readme_walkthrough_completes_its_run(tmp_path: Path) -> None:
     assert [line.split()[1] for line in readme_commands()] == [
         "router", "memo", "coordinator", "emulate", "agent", "memo"]
@@ -78,6 +79,7 @@ def two_busy_processes() -> Iterator[None]:
 
 
 @pytest.mark.integration
+@pytest.mark.timeout(1200)
 def test_the_walkthrough_on_the_maestro_with_the_cores_busy(
         tmp_path: Path, two_busy_processes: None) -> None:
     commands = readme_commands("maestro")

@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from evofleet._processfleet import wait_for_port
+
 README = Path(__file__).resolve().parents[2] / "README.md"
 SECTION = "### Try it with the emulator"
 EXAMPLE_ADDRESSES = {"serial": "/dev/pts/7", "camera": "http://127.0.0.1:40123/camera.mjpg",
@@ -147,17 +149,7 @@ class Walkthrough:
         (self.workdir / f"{name}.out").write_bytes(done.stdout + done.stderr)
 
     def _wait_for_router(self) -> None:
-        import socket
-
-        host, port = self.endpoint.split("/", 1)[1].rsplit(":", 1)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                with socket.create_connection((host, int(port)), timeout=0.5):
-                    return
-            except OSError:
-                time.sleep(0.05)
-        raise RuntimeError(f"the router did not listen on {self.endpoint}")
+        wait_for_port(self.endpoint, timeout=30.0)
 
     def _emulator(self, argv: list[str]) -> dict[str, str]:
         """Start the emulator and read the addresses it prints, up to ``ready``."""

@@ -138,15 +138,21 @@ def test_an_unknown_entry_is_refused(session: Any) -> None:
         MemoSource(robot, client, entry="jump")
 
 
+def _walked(robot: WatchedArm, client: MemoClient) -> MemoSource:
+    """A source whose robot has run 30 random programs, the last evaluation still open."""
+    robot.client = client
+    source = MemoSource(robot, client, RobotClock())
+    for program in _programs(30, seed=5):
+        evaluate(program, source, robot.world.start, 60)
+    return source
+
+
 def test_a_retreat_goes_home_the_way_the_robot_came(session: Any) -> None:
     """With no known-free path on, the robot goes back along its own moves (every segment
     checked against the truth by WatchedArm), loops cut out, and ends at the start."""
     robot = WatchedArm()
     with MemoClient(session, memo_space_for(robot)) as client:
-        robot.client = client
-        source = MemoSource(robot, client, RobotClock())
-        for program in _programs(30, seed=5):
-            evaluate(program, source, robot.world.start, 60)
+        source = _walked(robot, client)
         source.abort_evaluation()
         away = robot.config
         visited = {c for move in robot.moves for c in move}
@@ -218,10 +224,7 @@ def test_a_retreat_step_that_collides_this_time_is_planned_around(session: Any) 
 
     robot = Backlash()
     with MemoClient(session, memo_space_for(robot)) as client:
-        robot.client = client
-        source = MemoSource(robot, client, RobotClock())
-        for program in _programs(30, seed=5):
-            evaluate(program, source, robot.world.start, 60)
+        source = _walked(robot, client)
         source.end_evaluation()
         assert client.flush()
         way = source._trail.way_back()

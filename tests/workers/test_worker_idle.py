@@ -76,3 +76,35 @@ def test_only_a_done_status_of_its_own_run_marks_a_run_decided() -> None:
     assert worker.done_runs == set()
     hear("r1", _Sample(_Payload(replace(_RUNNING, state="done").encode())))  # type: ignore[arg-type]
     assert worker.done_runs == {"r1"}
+
+
+def test_a_worker_told_its_run_is_over_leaves_when_no_coordinator_answers() -> None:
+    """Its coordinator has gone with the run: asking again would go on for ever."""
+    told: list[str] = []
+    worker = Worker(session=Any, backend=SimBackend(), config=WorkerConfig(worker_id="w"),
+                    on_run_over=told.append)
+    pauses = _Pauses(count=1000)
+    worker.stop_event = pauses  # type: ignore[assignment]
+    worker._next_batches = lambda: None  # type: ignore[method-assign]
+    worker.tokens["r1"] = _Token()  # type: ignore[assignment]  # it has worked for r1
+    worker._on_progress("r1", _Sample(_Payload(replace(_RUNNING, state="done").encode())))  # type: ignore[arg-type]
+    worker._on_progress("r1", _Sample(_Payload(replace(_RUNNING, state="done").encode())))  # type: ignore[arg-type]
+    assert told == ["r1"]  # once: a long evaluation may end between two moves
+    worker.run()
+    assert pauses.pauses == []  # left at once, no pause to ask again
+
+
+def test_a_worker_that_stays_keeps_asking_after_its_run() -> None:
+    worker = Worker(session=Any, backend=SimBackend(),
+                    config=WorkerConfig(worker_id="w", run="r1", exit_when_done=False))
+    pauses = _Pauses(count=3)
+    worker.stop_event = pauses  # type: ignore[assignment]
+    worker._next_batches = lambda: None  # type: ignore[method-assign]
+    worker.done_runs.add("r1")
+    worker.run()
+    assert len(pauses.pauses) == 3
+
+
+class _Token:
+    def undeclare(self) -> None:
+        pass
