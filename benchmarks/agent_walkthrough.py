@@ -1,6 +1,6 @@
 """The README's emulator walkthrough, repeated per noise level: does the agent finish its run?
 
-    nice -n 15 python benchmarks/agent_walkthrough.py --repeats 10 --noise 0,1,2 [--device ssc32]
+    nice -n 15 python benchmarks/agent_walkthrough.py --repeats 10 --noise 0,1,2 [--parallel 3]
 
 Each repeat runs the README's "Try it with the emulator" commands as they are written (router,
 memo store, coordinator of a 20-evaluation run, emulator, agent with ``--move-ms 100
@@ -9,13 +9,16 @@ free port, adding only the emulator's ``--noise LEVEL --seed REPEAT`` (another e
 repeat: its servo offsets, link lengths and light are drawn from the seed) and the agent's
 ``--json``. Prints one JSON object: per noise level the runs completed (agent exit 0, the run's
 coordinator done, at least 20 evaluations), evaluations, the agent's failures and their
-causes, the jobs it handed back (no known-free way) and its robot moves; the machine's load
-changes the durations, not the outcome.
+causes, the jobs it handed back (no known-free way) and its robot moves. ``--parallel N``
+runs N walkthroughs at once (each its own port, directory and emulator): an agent spends most
+of its time waiting for its arm, so they share the cores, as fleets on one machine would; the
+load changes the durations, and the late replies the agents asked again.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import re
 import statistics
@@ -97,19 +100,25 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=10, help="runs per noise level")
     parser.add_argument("--noise", default="0,1,2", help="noise levels, comma separated")
     parser.add_argument("--device", default="ssc32", choices=("ssc32", "maestro"))
+    parser.add_argument("--parallel", type=int, default=1,
+                        help="walkthroughs run at once (default 1)")
     parser.add_argument("--timeout", type=float, default=900.0,
                         help="longest an agent may take for one run, s (default 900)")
     args = parser.parse_args()
     levels = [float(v) for v in args.noise.split(",") if v]
     started = time.monotonic()
+    cases = [(level, repeat) for level in levels for repeat in range(args.repeats)]
     runs = []
-    for level in levels:
-        for repeat in range(args.repeats):
-            run = one_run(level, repeat, args.device, args.timeout)
-            runs.append(run)
-            print(json.dumps(run), file=sys.stderr, flush=True)
+    with concurrent.futures.ThreadPoolExecutor(max(1, args.parallel)) as pool:
+        futures = [pool.submit(one_run, level, repeat, args.device, args.timeout)
+                   for level, repeat in cases]
+        for future in concurrent.futures.as_completed(futures):
+            runs.append(future.result())
+            print(json.dumps(runs[-1]), file=sys.stderr, flush=True)
+    runs.sort(key=lambda r: (r["noise"], r["repeat"]))
     print(json.dumps({
         "benchmark": "agent_walkthrough", "device": args.device, "repeats": args.repeats,
+        "parallel": args.parallel,
         "min_evaluations": MIN_EVALUATIONS, "wall_s": round(time.monotonic() - started, 1),
         "levels": {f"{level:g}": per_level([r for r in runs if r["noise"] == level])
                    for level in levels},

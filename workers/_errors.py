@@ -17,8 +17,10 @@ class WorkerError(RuntimeError):
 
 
 class EvaluationFailed(WorkerError):
-    """A backend could not evaluate a job; ``fatal`` means its robot is unusable from now on."""
+    """A backend could not evaluate a job; ``fatal`` means its robot is unusable from now on,
+    ``halted`` that it was stopped on purpose (a signal, the run's end), not by a failure."""
 
-    def __init__(self, reason: str, fatal: bool = True) -> None:
+    def __init__(self, reason: str, fatal: bool = True, halted: bool = False) -> None:
         super().__init__(reason)
-        self.fatal = fatal
+        self.fatal = fatal or halted
+        self.halted = halted

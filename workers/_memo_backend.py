@@ -120,7 +120,8 @@ class MemoBackend(Backend):
         if isinstance(exc, RobotHalted):  # on purpose: not a failure of the robot
             log.info("robot %s stopped during job %s, %d move(s) of it discarded: %s", robot,
                      job.job_id, moves, exc)
-            return EvaluationFailed(f"robot {robot} stopped during job {job.job_id}: {exc}")
+            return EvaluationFailed(f"robot {robot} stopped during job {job.job_id}: {exc}",
+                                    halted=True)
         log.error("robot %s failed during job %s; servos told to stop, %d move(s) of the job "
                   "discarded: %s", robot, job.job_id, moves, exc)
         return EvaluationFailed(f"robot {robot} failed during job {job.job_id} (servos told to "

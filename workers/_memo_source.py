@@ -475,7 +475,8 @@ class MemoSource:
         here = self._position()
         if here is None:
             raise RobotStateError(f"robot {self.info.robot_id}: its configuration is unknown, "
-                                  "no safe way home is known; move it clear and reset it")
+                                  "no safe way home is known; move it clear and start the "
+                                  "agent again")
         blocked: set[Config] = set()
         way = self._way_home(here, blocked)
         for _ in range(self.max_replans + 1):

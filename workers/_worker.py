@@ -224,7 +224,9 @@ class Worker:
         if pending:
             self._release(batch.run, tuple(sorted(pending)))
         if failure is not None:
-            log.error("job failed, %d job(s) given back: %s", len(pending), failure)
+            report = (log.info if failure.halted else log.error if failure.fatal
+                      else log.warning)
+            report("job failed, %d job(s) given back: %s", len(pending), failure)
             if failure.fatal:
                 self.failed = str(failure)
                 self.stop_event.set()
