@@ -9,7 +9,7 @@ Serial errors are translated at this boundary: a port that fails or vanishes rai
 :class:`RobotIOError`, a controller that answers wrongly raises :class:`SerialProtocolError`.
 A reply that is late (a busy host or controller) is not a vanished port: a query whose answer
 does not come within the read timeout is asked again, after a pause that doubles each time
-(``REPLY_BACKOFF_S`` at first), until ``reply_deadline_s`` (``REPLY_DEADLINE_S``, 2 s, by
+(``REPLY_BACKOFF_S`` at first), until ``reply_deadline_s`` (``REPLY_DEADLINE_S``, 5 s, by
 default) has passed since it was first sent; only then is :class:`SerialProtocolError` raised.
 Every query asked here may be asked twice (status, positions, errors, version); a late answer
 to the first asking that arrives just as the second is read is the answer to the same question.
@@ -37,7 +37,7 @@ __all__ = ["REPLY_BACKOFF_S", "REPLY_DEADLINE_S", "SerialServoDriver", "ServoDri
 
 log = logging.getLogger(__name__)
 
-REPLY_DEADLINE_S = 2.0
+REPLY_DEADLINE_S = 5.0
 """How long a serial controller may take to answer a query, asked again meanwhile, s."""
 REPLY_BACKOFF_S = 0.02
 """Pause before a query is asked again the first time, s (doubled each time, at most 0.5 s)."""
