@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import getpass
 import json
-import logging
 import signal
 import socket
 import sys
@@ -155,7 +154,7 @@ def serve(args: argparse.Namespace) -> int:
                   flush=True)
             while not stop.wait(0.5):
                 pass
-        logging.getLogger("memo_store").info("memo store stopped")
+        print("memo store stopped", flush=True)
     except TransportError as exc:
         return _fail(str(exc))
     finally:
