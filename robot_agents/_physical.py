@@ -99,7 +99,7 @@ class VideoCaptureCamera(CameraSource):
     """A camera device index or stream URL read by ``cv2.VideoCapture`` on a thread."""
 
     def __init__(self, source: int | str, *, open_timeout_s: float = 10.0,
-                 frame_timeout_s: float = 3.0, skip_frames: int = 1) -> None:
+                 frame_timeout_s: float = 5.0, skip_frames: int = 1) -> None:
         import cv2
 
         self.source = source

@@ -206,7 +206,7 @@ class SerialServoDriver(ServoDriver):
 
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
-                 write_timeout_s: float = 0.5, dry: bool = False,
+                 write_timeout_s: float = 2.0, dry: bool = False,
                  exclusive: bool = False, reply_deadline_s: float = REPLY_DEADLINE_S) -> None:
         super().__init__(servo_map or ServoMap.default())
         if port is None and not dry:

@@ -60,7 +60,7 @@ class SSC32(SerialServoDriver):
 
     def __init__(self, port: str | None = None, servo_map: ServoMap | None = None, *,
                  baudrate: int | None = None, read_timeout_s: float = 0.25,
-                 write_timeout_s: float = 0.5, dry: bool = False,
+                 write_timeout_s: float = 2.0, dry: bool = False,
                  stop_command: bool = True, exclusive: bool = False,
                  reply_deadline_s: float = REPLY_DEADLINE_S) -> None:
         super().__init__(port, servo_map, baudrate=baudrate, read_timeout_s=read_timeout_s,
