@@ -138,7 +138,7 @@ def _fail(message: str) -> int:
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    from robot_agents import camera_source
+    from robot_agents import camera_source, load_world
 
     setup_logging(args.verbose, args.log_file)
     if args.camera is None and not args.calibrate_only:
@@ -150,7 +150,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
         _calibration(args, source)
         return 0
     if not args.driver or not args.port:
-        return _fail("give --driver ssc32|maestro and --port DEV")
+        return _fail(f"give --driver {'|'.join(_drivers())} and --port DEV")
+    world = load_world(args.world)  # before anything is opened: a wrong name fails at once
     agent_id = args.agent_id or default_agent_id(args.port)
     with connect(args) as session:
         key = agent_driver_key(args.prefix, agent_id)
@@ -158,7 +159,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
             return _fail(f"agent {agent_id} already drives its robot ({key} is held); stop it "
                          "first, or give this agent another --id")
         calibration = _calibration(args, source)
-        arm = _open_arm(args, agent_id, calibration)
+        arm = _open_arm(args, agent_id, world, calibration)
         token = session.liveliness().declare_token(key)
         try:
             return _serve(args, session, agent_id, arm)
@@ -189,7 +190,7 @@ def _token_held(session: Any, key: str) -> bool:
     return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=1.0))
 
 
-def _open_arm(args: argparse.Namespace, agent_id: str, calibration: Any) -> Any:
+def _open_arm(args: argparse.Namespace, agent_id: str, world: Any, calibration: Any) -> Any:
     """The arm on its port (locked) and camera; the servos stop at exit whatever happens."""
     from robot_agents import (
         AgentArm,
@@ -198,11 +199,9 @@ def _open_arm(args: argparse.Namespace, agent_id: str, calibration: Any) -> Any:
         VideoCaptureCamera,
         camera_source,
         load_servo_map,
-        load_world,
         open_driver,
     )
 
-    world = load_world(args.world)
     servo_map = load_servo_map(args.servo_map) if args.servo_map else ServoMap.default()
     driver = open_driver(args.driver, args.port, servo_map, baudrate=args.baud)
     atexit.register(driver.stop)
