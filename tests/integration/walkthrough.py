@@ -121,6 +121,8 @@ class Walkthrough:
                     self._wait_for_router()
         coordinator = self.started.get("coordinator")
         coordinator_status = coordinator.poll() if coordinator is not None else None
+        if coordinator_status is not None and not coordinator_end:
+            coordinator_end = agent_end  # it ended as the agent did
         if coordinator_status is None and coordinator is not None:
             try:  # the run is over by now; its summary follows at once
                 coordinator_status = coordinator.wait(15)
