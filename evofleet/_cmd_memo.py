@@ -154,7 +154,7 @@ def serve(args: argparse.Namespace) -> int:
                   flush=True)
             while not stop.wait(0.5):
                 pass
-        print("memo store stopped", flush=True)
+        print("memo store stopped", file=sys.stderr, flush=True)
     except TransportError as exc:
         return _fail(str(exc))
     finally:
