@@ -9,9 +9,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._common import add_zenoh_options, connect, install_stop_handlers, keys_of, setup_logging
+from ._common import (
+    ENDPOINT_HELP,
+    VERBOSE_HELP,
+    add_zenoh_options,
+    connect,
+    default_endpoint,
+    install_stop_handlers,
+    keys_of,
+    setup_logging,
+)
 
-__all__ = ["add_experiment_options", "register", "run_config_from"]
+__all__ = ["add_experiment_options", "best_text", "register", "run_config_from"]
 
 
 def register(subparsers: Any) -> None:
@@ -29,18 +38,18 @@ def register(subparsers: Any) -> None:
 def _router_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("router", help="run a zenoh router for the fleet")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
+                   help=f"endpoint to listen on (repeatable; default {ENDPOINT_HELP})")
     p.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 config file")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_router)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from schemas import DEFAULT_ENDPOINT, open_session
+    from schemas import open_session
 
     setup_logging(args.verbose, args.log_file)
-    listen = args.listen or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
+    listen = args.listen or ([] if args.zenoh_config else [default_endpoint()])
     with open_session("router", listen=listen, config_file=args.zenoh_config):
         stopped = install_stop_handlers(lambda: None)
         print(f"router listening on {', '.join(listen) or 'the configured endpoints'}",
@@ -84,7 +93,7 @@ def _coordinator_parser(subparsers: Any) -> None:
                    help="continue the run saved in RUN_DIR (its checkpoint and result log)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="print no summary")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(p)
     p.set_defaults(func=cmd_coordinator)
@@ -131,7 +140,7 @@ def _worker_parser(subparsers: Any) -> None:
                    help="robot backing this worker (sim: the ideal simulated arm)")
     p.add_argument("--run", help="only work for this run (default: any run that answers)")
     p.add_argument("--id", dest="worker_id", help="worker id (default <host>-<pid>)")
-    p.add_argument("--batch", type=int, default=8, help="jobs asked for per request")
+    p.add_argument("--batch", type=int, default=8, help="jobs asked for per request (default 8)")
     p.add_argument("--stay", action="store_true", help="keep serving after the run ends")
     memo = p.add_argument_group("memo (on-line evaluation)")
     memo.add_argument("--memo", action="store_true",
@@ -154,7 +163,7 @@ def _worker_parser(subparsers: Any) -> None:
                       "./journals)")
     p.add_argument("--record", metavar="FILE",
                    help="append a JSON line per acknowledged result (job id, verdict) to FILE")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
     p.add_argument("--log-file", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(p)
     p.set_defaults(func=cmd_worker)
@@ -201,7 +210,8 @@ def _status_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("status", help="show the runs of the fleet")
     p.add_argument("--run", help="only this run (default: every run)")
     p.add_argument("--json", action="store_true", help="one JSON object per run and line")
-    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for answers")
+    p.add_argument("--timeout", type=float, default=3.0,
+                   help="seconds to wait for answers (default 3)")
     add_zenoh_options(p)
     p.set_defaults(func=cmd_status)
 
@@ -231,15 +241,21 @@ def cmd_status(args: argparse.Namespace) -> int:
         else:
             print(f"{status.run}  {status.state:<7}  task {status.task} env {status.env}  "
                   f"evals {status.evaluations}  gen {status.generations:.1f}  "
-                  f"best {status.best_fitness:.2f}  workers {status.workers}  "
-                  f"leased {status.leased}")
+                  f"best {best_text(status)}  workers {status.workers}  "
+                  f"jobs out {status.leased}")
     return 0
+
+
+def best_text(status: Any) -> str:
+    """The best fitness so far, or ``-`` before the first result."""
+    return f"{status.best_fitness:.2f}" if status.evaluations else "-"
 
 
 # ------------------------------------------------------------------ eval
 def _eval_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("eval", help="run one program on the simulated arm")
-    p.add_argument("--env", default="A", help="environment: A..E or a .world file")
+    p.add_argument("--env", default="A",
+                   help="environment: A..E or a .world file (default A)")
     p.add_argument("--program", required=True, help="program text, e.g. '(IF Closer Sp Sm)'")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_eval)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import getpass
 import json
-import logging
 import signal
 import socket
 import sys
@@ -16,8 +15,10 @@ import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
-from schemas import DEFAULT_ENDPOINT, DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
+from schemas import DEFAULT_PREFIX, Keys, SchemaError, TransportError, is_name
 from schemas import open_session as _open_session
+
+from ._common import ENDPOINT_HELP, VERBOSE_HELP, default_endpoint
 
 if TYPE_CHECKING:
     from memo_store import Registration
@@ -32,15 +33,15 @@ __all__ = ["main", "register", "register_robots", "robots", "serve", "stats",
 def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT",
                         help=f"zenoh endpoint to connect to (repeatable; default "
-                             f"{DEFAULT_ENDPOINT})")
-    parser.add_argument("--zenoh-config", "--config", dest="config", metavar="FILE",
+                             f"{ENDPOINT_HELP})")
+    parser.add_argument("--zenoh-config", metavar="FILE",
                         help="zenoh configuration file (json5) instead of the built-in one; "
                              "--connect replaces its connect endpoints")
     parser.add_argument("--prefix", default=DEFAULT_PREFIX,
                         help=f"first chunk of every key expression (default {DEFAULT_PREFIX})")
-    parser.add_argument("--log-file", metavar="PATH", help="also write the log to this file")
-    parser.add_argument("--log-level", default="INFO",
-                        choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="log level")
+    parser.add_argument("--log-file", metavar="PATH",
+                        help="write the log (INFO and above) to this file instead of stderr")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help=VERBOSE_HELP)
 
 
 def register(subparsers: Any) -> None:
@@ -111,17 +112,18 @@ def _operator() -> str:
     return f"{user}@{socket.gethostname().split('.')[0]}"
 
 def _logging(args: argparse.Namespace) -> None:
-    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
-    if getattr(args, "log_file", None):
-        handlers.append(logging.FileHandler(args.log_file))
-    logging.basicConfig(level=getattr(args, "log_level", "INFO"), handlers=handlers,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s", force=True)
+    from pathlib import Path
+
+    from ._common import setup_logging
+
+    log_file = getattr(args, "log_file", None)
+    setup_logging(getattr(args, "verbose", 0), Path(log_file) if log_file else None)
 
 
 def _session(args: argparse.Namespace) -> Any:
     # A config file names its own endpoints (e.g. a TLS router): no default on top of it.
-    endpoints = args.connect or ([] if args.config else [DEFAULT_ENDPOINT])
-    return _open_session("client", connect=endpoints, config_file=args.config)
+    endpoints = args.connect or ([] if args.zenoh_config else [default_endpoint()])
+    return _open_session("client", connect=endpoints, config_file=args.zenoh_config)
 
 
 def _fail(message: str) -> int:
@@ -152,7 +154,7 @@ def serve(args: argparse.Namespace) -> int:
                   flush=True)
             while not stop.wait(0.5):
                 pass
-        logging.getLogger("memo_store").info("memo store stopped")
+        print("memo store stopped", file=sys.stderr, flush=True)
     except TransportError as exc:
         return _fail(str(exc))
     finally:

@@ -99,7 +99,7 @@ class VideoCaptureCamera(CameraSource):
     """A camera device index or stream URL read by ``cv2.VideoCapture`` on a thread."""
 
     def __init__(self, source: int | str, *, open_timeout_s: float = 10.0,
-                 frame_timeout_s: float = 3.0, skip_frames: int = 1) -> None:
+                 frame_timeout_s: float = 5.0, skip_frames: int = 1) -> None:
         import cv2
 
         self.source = source
@@ -306,8 +306,9 @@ class PhysicalArm(ArmRobot):
         stop = self.driver.last_stop_error
         stopped = ("the servos were told to stop" if stop is None
                    else f"stopping the servos was attempted and failed ({stop.__cause__ or stop})")
-        return (f"the move to {config} failed: {exc}; {stopped}. Reconnect the controller, "
-                "check its power, then call reset()")
+        return (f"the move to {config} failed: {exc}; {stopped}. Reconnect the controller "
+                "and check its power, then start the agent again (or, from Python, reset() "
+                "the arm)")
 
     def _observe(self, config: Config) -> ArmObservation:
         reading = self._retry(lambda frame: self.vision.read(frame, config), "find the arm")
